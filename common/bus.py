@@ -1,18 +1,24 @@
 """The bus a service talks through: raw bytes and encoding strings in and out of Zenoh.
 
 :class:`ZenohBus` wraps a ``zenoh.Session``; ``common.testing.FakeBus`` is the in-process twin
-that unit tests use (dora's MockNode). The service base only ever sees this interface, so its
-logic runs and is tested without a network.
+that unit tests use (dora's MockNode). The service base and the worker pool only ever see this
+interface, so their logic runs and is tested without a network.
+
+Every query a bus sends names its timeout in the selector (``<key>?timeout_ms=<ms>``), so the
+queryable knows when its caller gives up (``QueryContext.deadline``).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Callable, Mapping, Protocol
 
 import zenoh
 
 from common.transport import flush, timestamp_ns
+
+TIMEOUT_PARAMETER = "timeout_ms"
+"""selector parameter of every query: how long its caller waits, milliseconds"""
 
 
 class RawSample:
@@ -36,7 +42,10 @@ class RawSample:
 
 @dataclass(frozen=True)
 class RawReply:
-    """One reply to a query: ``ok`` False means the replier answered with ``reply_err``."""
+    """One reply to a query: ``ok`` False means the replier answered with ``reply_err``.
+
+    ``key`` is the replier's key (empty for an error reply, and for Zenoh's own ``Timeout``).
+    """
 
     ok: bool
     key: str
@@ -49,6 +58,11 @@ class RawQuery(Protocol):
     payload: bytes | None
     encoding: str
 
+    @property
+    def parameters(self) -> Mapping[str, str]:
+        """The selector's parameters (``timeout_ms`` among them when a Valet bus sent it)."""
+        ...
+
     def reply(self, key: str, payload: bytes, encoding: str) -> None: ...
     def reply_err(self, payload: bytes, encoding: str) -> None: ...
     def finish(self) -> None: ...
@@ -60,18 +74,47 @@ class RawPublisher(Protocol):
     def close(self) -> None: ...
 
 
+class PendingGet(Protocol):
+    """A query sent with :meth:`Bus.get_async`: ``cancel`` stops waiting for its replies."""
+
+    def cancel(self) -> None: ...
+
+
 class Bus(Protocol):
-    """What the service base needs from a transport."""
+    """What the service base and the worker pool need from a transport."""
 
     def publisher(self, key: str, encoding: str, *, block: bool) -> RawPublisher: ...
     def subscribe(self, key_expr: str, callback: Callable[[RawSample], None]) -> object: ...
     def queryable(self, key_expr: str, callback: Callable[[RawQuery], None]) -> object: ...
     def token(self, key: str) -> object: ...
+    def watch_alive(self, key_expr: str, callback: Callable[[str, bool], None]) -> object:
+        """Call ``callback(token_key, alive)`` for every liveliness token of ``key_expr``: those
+        already there (history) and each one that appears or goes later."""
+        ...
     def get(self, selector: str, payload: bytes | None, encoding: str | None, timeout_s: float) -> list[RawReply]: ...
+    def get_async(
+        self,
+        selector: str,
+        payload: bytes | None,
+        encoding: str | None,
+        timeout_s: float,
+        on_reply: Callable[[RawReply], None],
+        on_done: Callable[[], None],
+    ) -> PendingGet:
+        """Send a query without blocking: ``on_reply`` for each reply, then ``on_done`` once
+        (after the last reply, at the timeout, or when cancelled)."""
+        ...
     def undeclare(self, handle: object) -> None: ...
     def flush(self, selector: str, timeout_s: float) -> int:
         """Wait until what was put so far reached every queryable of ``selector`` (a barrier)."""
+        ...
     def close(self) -> None: ...
+
+
+def with_timeout(selector: str, timeout_s: float) -> str:
+    """``selector`` with its caller's timeout as the ``timeout_ms`` parameter."""
+    sep = ";" if "?" in selector else "?"
+    return f"{selector}{sep}{TIMEOUT_PARAMETER}={max(1, int(timeout_s * 1000))}"
 
 
 class _ZenohQuery:
@@ -84,6 +127,10 @@ class _ZenohQuery:
         self.key = str(q.key_expr)
         self.payload = None if q.payload is None else q.payload.to_bytes()
         self.encoding = "" if q.encoding is None else str(q.encoding)
+
+    @property
+    def parameters(self) -> Mapping[str, str]:
+        return dict(self._q.parameters)  # read by the few handlers that ask (a deadline), not per query
 
     def reply(self, key: str, payload: bytes, encoding: str) -> None:
         self._q.reply(key, payload, encoding=zenoh.Encoding(encoding))
@@ -130,6 +177,16 @@ class _ZenohSample:
         return timestamp_ns(self._s.timestamp)
 
 
+class _ZenohPendingGet:
+    __slots__ = ("_token",)
+
+    def __init__(self, token: zenoh.CancellationToken):
+        self._token = token
+
+    def cancel(self) -> None:
+        self._token.cancel()
+
+
 class ZenohBus:
     """:class:`Bus` over a real ``zenoh.Session`` (which the bus owns and closes)."""
 
@@ -153,14 +210,32 @@ class ZenohBus:
     def token(self, key: str) -> object:
         return self.session.liveliness().declare_token(key)
 
+    def watch_alive(self, key_expr: str, callback: Callable[[str, bool], None]) -> object:
+        put = zenoh.SampleKind.PUT
+        return self.session.liveliness().declare_subscriber(
+            key_expr, lambda s: callback(str(s.key_expr), s.kind == put), history=True
+        )
+
     def get(self, selector: str, payload: bytes | None, encoding: str | None, timeout_s: float) -> list[RawReply]:
         replies = self.session.get(
-            selector,
+            with_timeout(selector, timeout_s),
             payload=payload,
             encoding=None if encoding is None else zenoh.Encoding(encoding),
             timeout=timeout_s,
         )
         return [_raw_reply(r) for r in replies]
+
+    def get_async(self, selector, payload, encoding, timeout_s, on_reply, on_done) -> PendingGet:
+        token = zenoh.CancellationToken()
+        self.session.get(
+            with_timeout(selector, timeout_s),
+            zenoh.handlers.Callback(lambda r: on_reply(_raw_reply(r)), on_done),
+            payload=payload,
+            encoding=None if encoding is None else zenoh.Encoding(encoding),
+            timeout=timeout_s,
+            cancellation_token=token,
+        )
+        return _ZenohPendingGet(token)
 
     def undeclare(self, handle: object) -> None:
         handle.undeclare()  # type: ignore[attr-defined]

@@ -135,8 +135,11 @@ def run_service(
     return 0
 
 
-def service_main(service_cls: type[Service], config_cls: type[C]) -> Callable[[list[str] | None], int]:
-    """The ``main(argv)`` of a service whose constructor is ``cls(bus, config, *, instance, namespace)``."""
+def service_main(service_cls: type[Service]) -> Callable[[list[str] | None], int]:
+    """The ``main(argv)`` of a service: built as ``cls(bus, config, *, instance, namespace)`` from its ``config_class``."""
+    config_cls = service_cls.config_class
+    if config_cls is None:
+        raise TypeError(f"{service_cls.__name__} names no config_class")
 
     def main(argv: list[str] | None = None) -> int:
         return run_service(

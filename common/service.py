@@ -1,12 +1,19 @@
-"""The Service base: declared inputs, outputs and queryables over a :class:`~common.bus.Bus`.
+"""The Service base: declared inputs, outputs, queryables and worker pools over a :class:`~common.bus.Bus`.
 
 In: samples and queries on declared keys (decoded, validated). Out: declared streams, replies,
 a liveliness token ``<ns>/alive/<service>/<instance>`` and a ``valet.Status`` every second.
 
-Contract (issue 2): publishing on an undeclared key raises :class:`UndeclaredKeyError`. An input
-or query that fails to decode or validate is counted, logged once per cause with the key and the
-reason, answered with ``reply_err`` (a ``valet.ErrorReply``) when it is a query, and never stops
-the service. On SIGINT/SIGTERM queries in flight are answered, new ones refused, files closed.
+Contract: publishing on an undeclared key raises :class:`UndeclaredKeyError`. An input or query
+that fails to decode or validate is counted, logged once per cause with the key and the reason,
+answered with ``reply_err`` (a ``valet.ErrorReply``) when it is a query, and never stops the
+service. Heavy input handlers run on a thread of the service (``mode="queue"`` or ``"latest"``,
+:mod:`common.inputs`), never on Zenoh's delivery thread. On SIGINT/SIGTERM the worker pools are
+closed, queries in flight are told to stop (:class:`~common.queries.QueryContext`) and answered,
+queued ones refused, input queues drained, files closed.
+
+The pieces live in their own modules and are importable from here as before: errors
+(:mod:`common.errors`), validation (:mod:`common.validation`), input modes (:mod:`common.inputs`),
+query context and ``call`` (:mod:`common.queries`).
 """
 
 from __future__ import annotations
@@ -15,23 +22,24 @@ import itertools
 import logging
 import math
 import os
-import queue
 import signal
 import socket
 import threading
 import time
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
-from typing import Any, Callable, ClassVar, Generic, TypeVar
+from typing import Any, Callable, ClassVar, Generic, Literal, TypeVar
 
-import numpy as np
-from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.message import Message
 
 from common import keys, messages
-from common.bus import Bus, RawQuery, RawReply, RawSample
+from common.bus import Bus, RawQuery, RawSample
+from common.client import WorkerPool
+from common.errors import ServiceError, UndeclaredKeyError, ValidationError
+from common.inputs import DEFAULT_QUEUE_BYTES, BoundedQueue, Input, InputMode, input_name
 from common.messages import core_pb2
+from common.queries import QueryContext, call
+from common.validation import check_finite
 
 log = logging.getLogger("valet")
 
@@ -39,89 +47,6 @@ M = TypeVar("M", bound=Message)
 
 DEFAULT_MAX_PAYLOAD = 32 * 1024 * 1024
 """bytes; larger inputs and queries are rejected before decoding (cause ``size``)."""
-
-
-class UndeclaredKeyError(RuntimeError):
-    """A service tried to publish on a key it did not declare."""
-
-
-class ServiceError(Exception):
-    """Raised by a query handler or validator: becomes an error reply with ``code`` and message."""
-
-    def __init__(self, code: str, message: str):
-        super().__init__(message)
-        self.code = code
-
-
-class ValidationError(ServiceError):
-    def __init__(self, message: str):
-        super().__init__("validation", message)
-
-
-_FLOATS = (FieldDescriptor.TYPE_DOUBLE, FieldDescriptor.TYPE_FLOAT)
-_HAS_FLOATS: dict[str, bool] = {}
-
-
-def _has_floats(desc, seen: frozenset = frozenset()) -> bool:
-    """Whether a message type can hold a float anywhere (cached: most sensor messages cannot)."""
-    cached = _HAS_FLOATS.get(desc.full_name)
-    if cached is not None:
-        return cached
-    if desc.full_name in seen:
-        return False
-    result = any(
-        f.type in _FLOATS or (f.type == FieldDescriptor.TYPE_MESSAGE and _has_floats(f.message_type, seen | {desc.full_name}))
-        for f in desc.fields
-    )
-    _HAS_FLOATS[desc.full_name] = result
-    return result
-
-
-_HAS_FLOATS_BY_CLASS: dict[type, bool] = {}
-
-
-def check_finite(msg: Message, *, path: str = "") -> None:
-    """Raise :class:`ValidationError` if any float/double field of ``msg`` (recursively) is NaN or inf."""
-    has = _HAS_FLOATS_BY_CLASS.get(type(msg))
-    if has is None:
-        has = _HAS_FLOATS_BY_CLASS[type(msg)] = _has_floats(msg.DESCRIPTOR)
-    if not has:
-        return
-    for fd, value in msg.ListFields():
-        name = f"{path}{fd.name}"
-        if fd.type in (FieldDescriptor.TYPE_DOUBLE, FieldDescriptor.TYPE_FLOAT):
-            if fd.is_repeated:
-                if len(value) and not np.isfinite(np.asarray(value, dtype=np.float64)).all():
-                    raise ValidationError(f"{name} holds a non-finite value")
-            elif not math.isfinite(value):
-                raise ValidationError(f"{name} is {value}")
-        elif fd.type == FieldDescriptor.TYPE_MESSAGE:
-            if fd.message_type.GetOptions().map_entry:
-                vd = fd.message_type.fields_by_name["value"]
-                if vd.type in (FieldDescriptor.TYPE_DOUBLE, FieldDescriptor.TYPE_FLOAT):
-                    bad = [k for k, v in value.items() if not math.isfinite(v)]
-                    if bad:
-                        raise ValidationError(f"{name}[{bad[0]!r}] is {value[bad[0]]}")
-                elif vd.type == FieldDescriptor.TYPE_MESSAGE:
-                    for k, v in value.items():
-                        check_finite(v, path=f"{name}[{k!r}].")
-            elif fd.is_repeated:
-                for i, v in enumerate(value):
-                    check_finite(v, path=f"{name}[{i}].")
-            else:
-                check_finite(value, path=f"{name}.")
-
-
-@dataclass(frozen=True)
-class QueryContext:
-    """What a query handler learns besides the request: the key it was asked on, a deadline flag."""
-
-    key: str
-    service: "Service"
-
-    @property
-    def stopping(self) -> bool:
-        return self.service.stopping
 
 
 class Output(Generic[M]):
@@ -150,13 +75,20 @@ class Output(Generic[M]):
 
 
 class Service:
-    """Base of every Valet service. Subclasses set ``name`` and declare in ``__init__``."""
+    """Base of every Valet service. Subclasses set ``name`` (and ``config_class``) and declare in ``__init__``.
+
+    Every service is built as ``cls(bus, config, *, instance=..., namespace=...)``; the base keeps
+    ``config``.
+    """
 
     name: ClassVar[str] = "service"
+    config_class: ClassVar[type | None] = None
+    """the frozen config dataclass the service is built from (``common.runner.service_main`` parses it)"""
 
     def __init__(
         self,
         bus: Bus,
+        config: Any = None,
         *,
         instance: str,
         namespace: str = keys.DEFAULT_NAMESPACE,
@@ -164,6 +96,7 @@ class Service:
         max_payload_bytes: int = DEFAULT_MAX_PAYLOAD,
     ):
         self.bus = bus
+        self.config = config
         self.instance = instance
         self.namespace = namespace
         self.status_period_s = status_period_s
@@ -184,6 +117,8 @@ class Service:
         self._last_error = ""
         self._logged_causes: set[tuple[str, str]] = set()
         self._outputs: dict[str, Output] = {}
+        self._inputs: list[Input] = []
+        self._pools: list[WorkerPool] = []
         self._handles: list[object] = []
         self._executors: list[ThreadPoolExecutor] = []
         self._inflight = 0
@@ -232,15 +167,25 @@ class Service:
         *,
         validate: Callable[[Message], None] | None = check_finite,
         raw: bool = False,
-    ) -> object:
+        mode: InputMode = "inline",
+        max_bytes: int = DEFAULT_QUEUE_BYTES,
+        when_full: Literal["block", "drop"] = "block",
+        name: str | None = None,
+    ) -> Input:
         """Subscribe to ``key_expr``; ``handler(msg, sample)`` gets decoded, validated messages.
 
         ``msg_type`` None accepts any registered schema. ``raw`` skips decoding: the handler gets
-        ``(None, sample)`` after the encoding and size checks only.
+        ``(None, sample)`` after the encoding and size checks only. Samples are decoded and
+        validated on the delivery thread (a bad one is counted at once); ``mode`` says where the
+        handler runs (:mod:`common.inputs`): ``inline`` on that thread, ``queue`` (bounded by
+        ``max_bytes``; ``when_full`` blocks or drops) or ``latest`` on a thread of the service.
+        ``name`` labels the input's counters in the status metrics (``input/<name>/dropped``).
         """
-
+        inp = Input(self, key_expr, handler, name=name or input_name(key_expr, self.namespace), mode=mode,
+                    max_bytes=max_bytes, when_full=when_full)
+        deliver = inp.deliver
         by_encoding = messages.BY_ENCODING
-        max_bytes = self.max_payload_bytes
+        max_bytes_in = self.max_payload_bytes
 
         def on_sample(sample: RawSample) -> None:
             try:
@@ -248,7 +193,7 @@ class Service:
                 # enough): the same checks as _decode, inlined, measured 1 us faster a sample.
                 payload = sample.payload
                 cls = None if raw else by_encoding.get(sample.encoding)
-                if cls is not None and (msg_type is None or cls is msg_type) and len(payload) <= max_bytes:
+                if cls is not None and (msg_type is None or cls is msg_type) and len(payload) <= max_bytes_in:
                     try:
                         msg = cls.FromString(payload)
                     except Exception:
@@ -258,19 +203,37 @@ class Service:
                     self._received = next(self._received_counter)
                 else:
                     msg = self._decode(sample.key, payload, sample.encoding, msg_type, validate, raw)
-                handler(msg, sample)
+                deliver(msg, sample)
             except ServiceError as exc:
                 self.record_error(exc.code, sample.key, str(exc))
             except Exception as exc:  # a handler bug must not kill the subscriber thread
                 self.record_error("handler", sample.key, f"{type(exc).__name__}: {exc}")
                 self.log.debug("input handler failed", exc_info=True)
 
-        handle = self.bus.subscribe(key_expr, on_sample)
-        self._handles.append(handle)
-        return handle
+        inp.handle = self.bus.subscribe(key_expr, on_sample)
+        self._inputs.append(inp)
+        if self.state == "running":
+            inp.start()
+        return inp
+
+    def _handle_input(self, handler, msg, sample: RawSample) -> None:
+        """Run an input handler off the delivery thread (queue/latest modes), errors counted as inline."""
+        try:
+            handler(msg, sample)
+        except ServiceError as exc:
+            self.record_error(exc.code, sample.key, str(exc))
+        except Exception as exc:
+            self.record_error("handler", sample.key, f"{type(exc).__name__}: {exc}")
+            self.log.debug("input handler failed", exc_info=True)
 
     def undeclare(self, handle: object) -> None:
         """Drop a subscription or queryable early (e.g. to stop intake before draining a queue)."""
+        if isinstance(handle, Input):
+            if handle in self._inputs:
+                self._inputs.remove(handle)
+                self.bus.undeclare(handle.handle)
+                handle.close(10.0)
+            return
         if handle in self._handles:
             self._handles.remove(handle)
             self.bus.undeclare(handle)
@@ -291,7 +254,10 @@ class Service:
         must not hold a Zenoh thread); ``workers=0`` runs it inline on the Zenoh thread, for
         handlers of microseconds (measured: saves the thread hand-off, about 40 us a query).
         The handler returns the reply message or raises :class:`ServiceError`; every query is
-        answered exactly once, with a reply or an error reply, even while shutting down.
+        answered exactly once, with a reply or an error reply, even while shutting down. A query
+        that waited in the pool until its service began stopping, or past its caller's deadline,
+        is refused (``shutdown``, ``timeout``) without running; a long handler calls
+        ``ctx.check()`` to stop in the middle.
         """
         key = self.key(name)
         pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"{self.name}-{name}") if workers > 0 else None
@@ -299,9 +265,12 @@ class Service:
             self._executors.append(pool)
         pending = threading.Semaphore(max_pending)
 
-        def run(q: RawQuery, req: Message) -> None:
+        def run(q: RawQuery, req: Message, received_s: float) -> None:
             try:
-                reply = handler(req, QueryContext(q.key, self))
+                ctx = QueryContext(q.key, self, q, received_s=received_s)
+                if pool is not None:
+                    ctx.check()  # waited for a thread: refused if the service stopped or the caller gave up
+                reply = handler(req, ctx)
                 payload, enc = messages.encode(reply)
                 q.reply(key, payload, enc)
             except ServiceError as exc:
@@ -314,6 +283,7 @@ class Service:
                 pending.release()
 
         def on_query(q: RawQuery) -> None:
+            received_s = time.monotonic()
             with self._lock:
                 self._inflight += 1
             submitted = False
@@ -327,10 +297,10 @@ class Service:
                     raise ServiceError("busy", f"{max_pending} queries already pending on {key}")
                 if pool is None:
                     submitted = True  # run() finishes the query
-                    run(q, req)
+                    run(q, req, received_s)
                     return
                 try:
-                    pool.submit(run, q, req)
+                    pool.submit(run, q, req, received_s)
                 except RuntimeError:  # pool shut down between the check and the submit
                     pending.release()
                     raise ServiceError("shutdown", f"{self.name}/{self.instance} is shutting down") from None
@@ -343,6 +313,23 @@ class Service:
 
         self._handles.append(self.bus.queryable(key, on_query))
         return key
+
+    def worker_pool(self, service: str, queryable: str, reply_type: type[M], *, timeout_s: float, **kw) -> WorkerPool[M]:
+        """Declare a pool of the live instances of ``service``, queried on ``queryable`` (a ``calls`` edge of the graph).
+
+        Its counters join this service's status metrics under ``pool/<service>/<queryable>/``;
+        :meth:`stop` closes it first, so a handler waiting on it is released. ``kw`` goes to
+        :class:`common.client.WorkerPool`.
+        """
+        pool = WorkerPool(self.bus, service=service, queryable=queryable, reply_type=reply_type, timeout_s=timeout_s,
+                          namespace=self.namespace, **kw)
+        self._pools.append(pool)
+        return pool
+
+    @property
+    def calls(self) -> list[str]:
+        """``<service>/<queryable>`` of every worker pool this service declared (the graph's ``calls``)."""
+        return [f"{p.service}/{p.queryable}" for p in self._pools]
 
     # ------------------------------------------------------------- decoding
     def _decode(self, key, payload, encoding, msg_type, validate, raw) -> Message | None:
@@ -401,7 +388,7 @@ class Service:
         return self._stop.is_set()
 
     def metrics(self) -> dict[str, float]:
-        """Service-specific gauges for the status message (override)."""
+        """Service-specific gauges for the status message (override; the base adds inputs' and pools')."""
         return {}
 
     def status(self) -> core_pb2.Status:
@@ -427,13 +414,19 @@ class Service:
             )
             msg.error_counts.update(self._errors)
             self._rate_mark = (now, self._received, self._published)
+        for inp in list(self._inputs):
+            msg.metrics.update(inp.metrics())
+        for pool in list(self._pools):
+            msg.metrics.update(pool.metrics(prefix=f"pool/{pool.service}/{pool.queryable}/"))
         msg.metrics.update(self.metrics())
         return msg
 
     # ------------------------------------------------------------ lifecycle
     def start(self) -> None:
-        """Go live: liveliness token, first status, status thread. Call after declaring."""
+        """Go live: input threads, liveliness token, first status, status thread. Call after declaring."""
         self.state = "running"
+        for inp in self._inputs:
+            inp.start()
         self.status_output.publish(self.status())
         self._handles.append(self.bus.token(keys.alive(self.name, self.instance, ns=self.namespace)))
         self._status_thread = threading.Thread(target=self._status_loop, name="status", daemon=True)
@@ -460,7 +453,7 @@ class Service:
         """Hook: the service is live (override to start worker threads)."""
 
     def on_stop(self) -> None:
-        """Hook: queries are drained; close files here (override)."""
+        """Hook: queries are answered and inputs drained; close files here (override)."""
 
     def tick(self) -> None:
         """Hook: called about every 10 ms by :meth:`run` on the main thread (override for loops)."""
@@ -478,13 +471,34 @@ class Service:
         self._stop.set()
 
     def stop(self, *, drain_timeout_s: float = 10.0) -> None:
-        """Refuse new queries, answer those in flight, close outputs and files, drop the token."""
+        """Stop within about ``drain_timeout_s`` (the launcher's grace is 20 s).
+
+        In order: refuse new queries; close the worker pools (what a handler waits on fails with
+        ``shutdown``); answer the queries in flight (each long handler sees ``ctx.cancelled`` and
+        stops within one unit of work) and refuse those still queued; stop intake and handle what
+        the input queues hold; ``on_stop`` (files); a final status, a flush so that the other
+        services have read everything published, then drop the token.
+        """
         self.state = "stopping"
         self._stop.set()
+        deadline = time.monotonic() + drain_timeout_s
+        for pool in self._pools:
+            try:
+                pool.close()
+            except Exception as exc:
+                self.log.debug("pool close failed: %s", exc)
         with self._lock:
-            self._inflight_zero.wait_for(lambda: self._inflight == 0, timeout=drain_timeout_s)
-        for pool in self._executors:
-            pool.shutdown(wait=True, cancel_futures=False)
+            self._inflight_zero.wait_for(lambda: self._inflight == 0, timeout=max(0.0, deadline - time.monotonic()))
+        for executor in self._executors:
+            executor.shutdown(wait=True, cancel_futures=False)
+        for inp in self._inputs:
+            try:
+                self.bus.undeclare(inp.handle)
+            except Exception as exc:
+                self.log.debug("undeclare failed: %s", exc)
+        for inp in self._inputs:
+            if not inp.close(max(0.5, deadline - time.monotonic())):
+                self.log.warning("input %s still busy at stop", inp.name)
         try:
             self.on_stop()
         finally:
@@ -513,23 +527,6 @@ class Service:
         return call(self.bus, selector, req, reply_type, timeout_s=timeout_s)
 
 
-def call(bus: Bus, selector: str, req: Message, reply_type: type[M], *, timeout_s: float) -> list[M]:
-    """Query ``selector`` on ``bus``; decoded ok replies, or :class:`ServiceError` naming the cause."""
-    payload, enc = messages.encode(req)
-    replies: list[RawReply] = bus.get(selector, payload, enc, timeout_s)
-    ok = [messages.decode(r.payload, r.encoding, reply_type) for r in replies if r.ok]
-    if ok:
-        return ok
-    errs = [r for r in replies if not r.ok]
-    if errs:
-        try:
-            e = messages.decode(errs[0].payload, errs[0].encoding, core_pb2.ErrorReply)
-            raise ServiceError(e.code or "error", e.message)
-        except messages.DecodeError:
-            raise ServiceError("error", errs[0].payload[:200].decode("utf-8", "replace")) from None
-    raise ServiceError("timeout", f"no reply from {selector} within {timeout_s} s")
-
-
 def install_stop_signals(stop: threading.Event) -> None:
     """SIGINT and SIGTERM set ``stop`` (main thread only); the service then shuts down cleanly."""
 
@@ -540,27 +537,17 @@ def install_stop_signals(stop: threading.Event) -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-class BoundedQueue:
-    """A queue bounded in bytes: ``put`` blocks while full, so a slow consumer back-pressures Zenoh."""
-
-    def __init__(self, max_bytes: int):
-        self._q: queue.SimpleQueue[Any] = queue.SimpleQueue()
-        self._cv = threading.Condition()
-        self._bytes = 0
-        self.max_bytes = max_bytes
-
-    def put(self, item: Any, size: int) -> None:
-        with self._cv:
-            self._cv.wait_for(lambda: self._bytes == 0 or self._bytes + size <= self.max_bytes)
-            self._bytes += size
-        self._q.put((item, size))
-
-    def get(self, timeout: float | None = None) -> Any:
-        item, size = self._q.get(timeout=timeout)
-        with self._cv:
-            self._bytes -= size
-            self._cv.notify_all()
-        return item
-
-    def empty(self) -> bool:
-        return self._q.empty()
+__all__ = [
+    "DEFAULT_MAX_PAYLOAD",
+    "BoundedQueue",
+    "Input",
+    "Output",
+    "QueryContext",
+    "Service",
+    "ServiceError",
+    "UndeclaredKeyError",
+    "ValidationError",
+    "call",
+    "check_finite",
+    "install_stop_signals",
+]

@@ -33,6 +33,7 @@ from common.messages import core_pb2
 from common.service import ServiceError, call
 from common.transport import DEFAULT_ROUTER_PORT, TransportConfig, open_session
 from common.bus import ZenohBus
+from deploy import graph
 
 DEFAULT_SYSTEM = "default.toml"
 
@@ -298,6 +299,12 @@ def run(args: LaunchArgs) -> int:
         return 2
     if not system.services:
         print(f"valet launch: {path} names no service", file=sys.stderr)
+        return 2
+    known = graph.services()
+    unknown = [s.name for s in system.services if s.name not in known]
+    if unknown:
+        print(f"valet launch: config error: services.{unknown[0]}: unknown service (known: {', '.join(sorted(known))})",
+              file=sys.stderr)
         return 2
     duration = system.duration_s if args.duration is None else args.duration
     try:

@@ -2,10 +2,15 @@
 
 ``valet messages generate`` rewrites them; ``valet messages check`` exits 1 if any is stale.
 Uses grpcio-tools' bundled protoc, pinned in constraints.txt so the output is reproducible.
+Foxglove's schemas (``import "foxglove/RawImage.proto"``) come from the installed
+``foxglove-schemas-protobuf`` package, which ships compiled modules but no ``.proto`` files: protoc
+reads them from a descriptor set made of those modules, and the generated import of
+``foxglove.X_pb2`` is pointed at ``foxglove_schemas_protobuf.X_pb2``.
 """
 
 from __future__ import annotations
 
+import re
 import sys
 import tempfile
 from pathlib import Path
@@ -17,14 +22,47 @@ def protos() -> list[Path]:
     return sorted(HERE.glob("*.proto"))
 
 
+_FOXGLOVE_IMPORT = re.compile(r"^from foxglove import (\w+_pb2)", re.M)
+
+
+def _foxglove_descriptors(path: Path) -> None:
+    """Write a FileDescriptorSet of every Foxglove schema our .proto files import."""
+    from google.protobuf import descriptor_pb2
+
+    from common.messages import REGISTRY
+
+    wanted = {m for p in protos() for m in re.findall(r'^import "foxglove/(\w+)\.proto";', p.read_text(), re.M)}
+    fds = descriptor_pb2.FileDescriptorSet()
+    seen: set[str] = set()
+
+    def add(fd) -> None:
+        if fd.name in seen:
+            return
+        seen.add(fd.name)
+        for dep in fd.dependencies:
+            add(dep)
+        fd.CopyToProto(fds.file.add())
+
+    for name in sorted(wanted):
+        add(REGISTRY[f"foxglove.{name}"].DESCRIPTOR.file)
+    path.write_bytes(fds.SerializeToString())
+
+
 def generate(out_dir: Path) -> list[Path]:
     from grpc_tools import protoc  # test/dev dependency only
 
     files = [p.name for p in protos()]
-    rc = protoc.main(["protoc", f"-I{HERE}", f"--python_out={out_dir}", f"--pyi_out={out_dir}", *files])
+    with tempfile.TemporaryDirectory() as tmp:
+        desc = Path(tmp) / "foxglove.desc"
+        _foxglove_descriptors(desc)
+        rc = protoc.main(["protoc", f"-I{HERE}", f"--descriptor_set_in={desc}", f"--python_out={out_dir}",
+                          f"--pyi_out={out_dir}", *files])
     if rc != 0:
         raise RuntimeError(f"protoc failed with {rc}")
-    return sorted(p for p in out_dir.iterdir() if p.name.endswith(("_pb2.py", "_pb2.pyi")))
+    out = sorted(p for p in out_dir.iterdir() if p.name.endswith(("_pb2.py", "_pb2.pyi")))
+    for p in out:
+        p.write_text(_FOXGLOVE_IMPORT.sub(r"from foxglove_schemas_protobuf import \1", p.read_text()))
+    return out
 
 
 def stale() -> list[str]:

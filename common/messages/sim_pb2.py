@@ -22,9 +22,10 @@ _runtime_version.ValidateProtobufRuntimeVersion(
 _sym_db = _symbol_database.Default()
 
 
+from foxglove_schemas_protobuf import RawImage_pb2 as foxglove_dot_RawImage__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\tsim.proto\x12\x05valet\"P\n\nTrajectory\x12\x13\n\x0bjoint_names\x18\x01 \x03(\t\x12\x0b\n\x03\x64of\x18\x02 \x01(\r\x12\r\n\x05\x64t_ns\x18\x03 \x01(\x04\x12\x11\n\tpositions\x18\x04 \x03(\x01\"\xf1\x01\n\x0eRolloutRequest\x12\r\n\x05world\x18\x01 \x01(\t\x12\x0c\n\x04seed\x18\x02 \x01(\x04\x12\x31\n\x06params\x18\x03 \x03(\x0b\x32!.valet.RolloutRequest.ParamsEntry\x12%\n\ntrajectory\x18\x04 \x01(\x0b\x32\x11.valet.Trajectory\x12\x0e\n\x06render\x18\x05 \x01(\x08\x12\x12\n\nepisode_id\x18\x06 \x01(\t\x12\x15\n\rdemonstration\x18\x07 \x01(\x08\x1a-\n\x0bParamsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\"\xf6\x02\n\rRolloutResult\x12\x12\n\nepisode_id\x18\x01 \x01(\t\x12\r\n\x05world\x18\x02 \x01(\t\x12\x0e\n\x06worker\x18\x03 \x01(\t\x12\x0c\n\x04seed\x18\x04 \x01(\x04\x12\r\n\x05steps\x18\x05 \x01(\r\x12\x13\n\x0bsim_time_ns\x18\x06 \x01(\x04\x12\x13\n\x0bwall_time_s\x18\x07 \x01(\x01\x12\x0f\n\x07rewards\x18\x08 \x03(\x01\x12\x14\n\x0ctotal_reward\x18\t \x01(\x01\x12\x0f\n\x07success\x18\n \x01(\x08\x12\x16\n\x0etopology_names\x18\x0b \x03(\t\x12\x10\n\x08topology\x18\x0c \x03(\x01\x12\x32\n\x07metrics\x18\r \x03(\x0b\x32!.valet.RolloutResult.MetricsEntry\x12%\n\ntrajectory\x18\x0e \x01(\x0b\x32\x11.valet.Trajectory\x1a.\n\x0cMetricsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\"\x8b\x01\n\x0cResetRequest\x12\r\n\x05world\x18\x01 \x01(\t\x12\x0c\n\x04seed\x18\x02 \x01(\x04\x12/\n\x06params\x18\x03 \x03(\x0b\x32\x1f.valet.ResetRequest.ParamsEntry\x1a-\n\x0bParamsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\"\x1d\n\x0bStepRequest\x12\x0e\n\x06\x61\x63tion\x18\x01 \x03(\x01\"\xdf\x01\n\nStepResult\x12\x10\n\x08stamp_ns\x18\x01 \x01(\x04\x12\x0c\n\x04step\x18\x02 \x01(\r\x12\x13\n\x0bobservation\x18\x03 \x03(\x01\x12\x0e\n\x06reward\x18\x04 \x01(\x01\x12\x38\n\x0creward_terms\x18\x05 \x03(\x0b\x32\".valet.StepResult.RewardTermsEntry\x12\x0c\n\x04\x64one\x18\x06 \x01(\x08\x12\x10\n\x08topology\x18\x07 \x03(\x01\x1a\x32\n\x10RewardTermsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\"\xa5\x01\n\tWorldInfo\x12\x0e\n\x06worlds\x18\x01 \x03(\t\x12\x10\n\x08instance\x18\x02 \x01(\t\x12\x0c\n\x04host\x18\x03 \x01(\t\x12\x35\n\x0b\x61\x63tion_size\x18\x04 \x03(\x0b\x32 .valet.WorldInfo.ActionSizeEntry\x1a\x31\n\x0f\x41\x63tionSizeEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\r:\x02\x38\x01\"b\n\tMarkerSet\x12\x10\n\x08stamp_ns\x18\x01 \x01(\x04\x12\x10\n\x08\x66rame_id\x18\x02 \x01(\t\x12\r\n\x05names\x18\x03 \x03(\t\x12\x11\n\tpositions\x18\x04 \x03(\x01\x12\x0f\n\x07visible\x18\x05 \x03(\x08\"P\n\rTopologyState\x12\x10\n\x08stamp_ns\x18\x01 \x01(\x04\x12\r\n\x05names\x18\x02 \x03(\t\x12\x0e\n\x06values\x18\x03 \x03(\x01\x12\x0e\n\x06reward\x18\x04 \x01(\x01\"\x90\x01\n\x0e\x45pisodeSummary\x12\x10\n\x08stamp_ns\x18\x01 \x01(\x04\x12\x12\n\nepisode_id\x18\x02 \x01(\t\x12\r\n\x05world\x18\x03 \x01(\t\x12\r\n\x05steps\x18\x04 \x01(\r\x12\x14\n\x0ctotal_reward\x18\x05 \x01(\x01\x12\x0f\n\x07success\x18\x06 \x01(\x08\x12\x13\n\x0bwall_time_s\x18\x07 \x01(\x01\"\r\n\x0bInfoRequestb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\tsim.proto\x12\x05valet\x1a\x17\x66oxglove/RawImage.proto\"P\n\nTrajectory\x12\x13\n\x0bjoint_names\x18\x01 \x03(\t\x12\x0b\n\x03\x64of\x18\x02 \x01(\r\x12\r\n\x05\x64t_ns\x18\x03 \x01(\x04\x12\x11\n\tpositions\x18\x04 \x03(\x01\"\xf1\x01\n\x0eRolloutRequest\x12\r\n\x05world\x18\x01 \x01(\t\x12\x0c\n\x04seed\x18\x02 \x01(\x04\x12\x31\n\x06params\x18\x03 \x03(\x0b\x32!.valet.RolloutRequest.ParamsEntry\x12%\n\ntrajectory\x18\x04 \x01(\x0b\x32\x11.valet.Trajectory\x12\x0e\n\x06render\x18\x05 \x01(\x08\x12\x12\n\nepisode_id\x18\x06 \x01(\t\x12\x15\n\rdemonstration\x18\x07 \x01(\x08\x1a-\n\x0bParamsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\"6\n\x06Series\x12\r\n\x05shape\x18\x01 \x03(\r\x12\x0e\n\x06values\x18\x02 \x03(\x01\x12\r\n\x05names\x18\x03 \x03(\t\"\xbc\x03\n\rRolloutResult\x12\x12\n\nepisode_id\x18\x01 \x01(\t\x12\r\n\x05world\x18\x02 \x01(\t\x12\x0e\n\x06worker\x18\x03 \x01(\t\x12\x0c\n\x04seed\x18\x04 \x01(\x04\x12\r\n\x05steps\x18\x05 \x01(\r\x12\x13\n\x0bsim_time_ns\x18\x06 \x01(\x04\x12\x13\n\x0bwall_time_s\x18\x07 \x01(\x01\x12\x0f\n\x07rewards\x18\x08 \x03(\x01\x12\x14\n\x0ctotal_reward\x18\t \x01(\x01\x12\x0f\n\x07success\x18\n \x01(\x08\x12\x32\n\x07metrics\x18\r \x03(\x0b\x32!.valet.RolloutResult.MetricsEntry\x12%\n\ntrajectory\x18\x0e \x01(\x0b\x32\x11.valet.Trajectory\x12\x30\n\x06series\x18\x0f \x03(\x0b\x32 .valet.RolloutResult.SeriesEntry\x1a.\n\x0cMetricsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\x1a<\n\x0bSeriesEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\x1c\n\x05value\x18\x02 \x01(\x0b\x32\r.valet.Series:\x02\x38\x01\"\x8b\x01\n\x0cResetRequest\x12\r\n\x05world\x18\x01 \x01(\t\x12\x0c\n\x04seed\x18\x02 \x01(\x04\x12/\n\x06params\x18\x03 \x03(\x0b\x32\x1f.valet.ResetRequest.ParamsEntry\x1a-\n\x0bParamsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\"\x1d\n\x0bStepRequest\x12\x0e\n\x06\x61\x63tion\x18\x01 \x03(\x01\"\'\n\x06Tensor\x12\r\n\x05shape\x18\x01 \x03(\r\x12\x0e\n\x06values\x18\x02 \x03(\x01\"\xba\x03\n\nStepResult\x12\x10\n\x08stamp_ns\x18\x01 \x01(\x04\x12\x0c\n\x04step\x18\x02 \x01(\r\x12\x0e\n\x06reward\x18\x04 \x01(\x01\x12\x38\n\x0creward_terms\x18\x05 \x03(\x0b\x32\".valet.StepResult.RewardTermsEntry\x12\x0c\n\x04\x64one\x18\x06 \x01(\x08\x12\x39\n\x0cobservations\x18\x08 \x03(\x0b\x32#.valet.StepResult.ObservationsEntry\x12-\n\x06images\x18\t \x03(\x0b\x32\x1d.valet.StepResult.ImagesEntry\x12\x0f\n\x07success\x18\n \x01(\x08\x1a\x32\n\x10RewardTermsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\x1a\x42\n\x11ObservationsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\x1c\n\x05value\x18\x02 \x01(\x0b\x32\r.valet.Tensor:\x02\x38\x01\x1a\x41\n\x0bImagesEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12!\n\x05value\x18\x02 \x01(\x0b\x32\x12.foxglove.RawImage:\x02\x38\x01\"g\n\x0b\x41\x63tionSpace\x12\x0c\n\x04size\x18\x01 \x01(\r\x12\r\n\x05names\x18\x02 \x03(\t\x12\x0b\n\x03low\x18\x03 \x03(\x01\x12\x0c\n\x04high\x18\x04 \x03(\x01\x12\x10\n\x08\x64iscrete\x18\x05 \x01(\r\x12\x0e\n\x06labels\x18\x06 \x03(\t\"=\n\x0fObservationSpec\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\r\n\x05shape\x18\x02 \x03(\r\x12\r\n\x05image\x18\x03 \x01(\t\"\xcc\x01\n\tWorldSpec\x12\x0c\n\x04name\x18\x01 \x01(\t\x12\x15\n\rcontrol_dt_ns\x18\x02 \x01(\x04\x12#\n\x07\x61\x63tions\x18\x03 \x01(\x0b\x32\x12.valet.ActionSpace\x12,\n\x0cobservations\x18\x04 \x03(\x0b\x32\x16.valet.ObservationSpec\x12\x0f\n\x07streams\x18\x05 \x03(\t\x12\x0e\n\x06series\x18\x06 \x03(\t\x12\x0f\n\x07metrics\x18\x07 \x03(\t\x12\x15\n\rdemonstration\x18\x08 \x01(\x08\"\\\n\tWorldInfo\x12\x0e\n\x06worlds\x18\x01 \x03(\t\x12\x10\n\x08instance\x18\x02 \x01(\t\x12\x0c\n\x04host\x18\x03 \x01(\t\x12\x1f\n\x05specs\x18\x05 \x03(\x0b\x32\x10.valet.WorldSpec\"b\n\tMarkerSet\x12\x10\n\x08stamp_ns\x18\x01 \x01(\x04\x12\x10\n\x08\x66rame_id\x18\x02 \x01(\t\x12\r\n\x05names\x18\x03 \x03(\t\x12\x11\n\tpositions\x18\x04 \x03(\x01\x12\x0f\n\x07visible\x18\x05 \x03(\x08\"P\n\rTopologyState\x12\x10\n\x08stamp_ns\x18\x01 \x01(\x04\x12\r\n\x05names\x18\x02 \x03(\t\x12\x0e\n\x06values\x18\x03 \x03(\x01\x12\x0e\n\x06reward\x18\x04 \x01(\x01\"\x90\x01\n\x0e\x45pisodeSummary\x12\x10\n\x08stamp_ns\x18\x01 \x01(\x04\x12\x12\n\nepisode_id\x18\x02 \x01(\t\x12\r\n\x05world\x18\x03 \x01(\t\x12\r\n\x05steps\x18\x04 \x01(\r\x12\x14\n\x0ctotal_reward\x18\x05 \x01(\x01\x12\x0f\n\x07success\x18\x06 \x01(\x08\x12\x13\n\x0bwall_time_s\x18\x07 \x01(\x01\"\r\n\x0bInfoRequestb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -35,42 +36,60 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_ROLLOUTREQUEST_PARAMSENTRY']._serialized_options = b'8\001'
   _globals['_ROLLOUTRESULT_METRICSENTRY']._loaded_options = None
   _globals['_ROLLOUTRESULT_METRICSENTRY']._serialized_options = b'8\001'
+  _globals['_ROLLOUTRESULT_SERIESENTRY']._loaded_options = None
+  _globals['_ROLLOUTRESULT_SERIESENTRY']._serialized_options = b'8\001'
   _globals['_RESETREQUEST_PARAMSENTRY']._loaded_options = None
   _globals['_RESETREQUEST_PARAMSENTRY']._serialized_options = b'8\001'
   _globals['_STEPRESULT_REWARDTERMSENTRY']._loaded_options = None
   _globals['_STEPRESULT_REWARDTERMSENTRY']._serialized_options = b'8\001'
-  _globals['_WORLDINFO_ACTIONSIZEENTRY']._loaded_options = None
-  _globals['_WORLDINFO_ACTIONSIZEENTRY']._serialized_options = b'8\001'
-  _globals['_TRAJECTORY']._serialized_start=20
-  _globals['_TRAJECTORY']._serialized_end=100
-  _globals['_ROLLOUTREQUEST']._serialized_start=103
-  _globals['_ROLLOUTREQUEST']._serialized_end=344
-  _globals['_ROLLOUTREQUEST_PARAMSENTRY']._serialized_start=299
-  _globals['_ROLLOUTREQUEST_PARAMSENTRY']._serialized_end=344
-  _globals['_ROLLOUTRESULT']._serialized_start=347
-  _globals['_ROLLOUTRESULT']._serialized_end=721
-  _globals['_ROLLOUTRESULT_METRICSENTRY']._serialized_start=675
-  _globals['_ROLLOUTRESULT_METRICSENTRY']._serialized_end=721
-  _globals['_RESETREQUEST']._serialized_start=724
-  _globals['_RESETREQUEST']._serialized_end=863
-  _globals['_RESETREQUEST_PARAMSENTRY']._serialized_start=299
-  _globals['_RESETREQUEST_PARAMSENTRY']._serialized_end=344
-  _globals['_STEPREQUEST']._serialized_start=865
-  _globals['_STEPREQUEST']._serialized_end=894
-  _globals['_STEPRESULT']._serialized_start=897
-  _globals['_STEPRESULT']._serialized_end=1120
-  _globals['_STEPRESULT_REWARDTERMSENTRY']._serialized_start=1070
-  _globals['_STEPRESULT_REWARDTERMSENTRY']._serialized_end=1120
-  _globals['_WORLDINFO']._serialized_start=1123
-  _globals['_WORLDINFO']._serialized_end=1288
-  _globals['_WORLDINFO_ACTIONSIZEENTRY']._serialized_start=1239
-  _globals['_WORLDINFO_ACTIONSIZEENTRY']._serialized_end=1288
-  _globals['_MARKERSET']._serialized_start=1290
-  _globals['_MARKERSET']._serialized_end=1388
-  _globals['_TOPOLOGYSTATE']._serialized_start=1390
-  _globals['_TOPOLOGYSTATE']._serialized_end=1470
-  _globals['_EPISODESUMMARY']._serialized_start=1473
-  _globals['_EPISODESUMMARY']._serialized_end=1617
-  _globals['_INFOREQUEST']._serialized_start=1619
-  _globals['_INFOREQUEST']._serialized_end=1632
+  _globals['_STEPRESULT_OBSERVATIONSENTRY']._loaded_options = None
+  _globals['_STEPRESULT_OBSERVATIONSENTRY']._serialized_options = b'8\001'
+  _globals['_STEPRESULT_IMAGESENTRY']._loaded_options = None
+  _globals['_STEPRESULT_IMAGESENTRY']._serialized_options = b'8\001'
+  _globals['_TRAJECTORY']._serialized_start=45
+  _globals['_TRAJECTORY']._serialized_end=125
+  _globals['_ROLLOUTREQUEST']._serialized_start=128
+  _globals['_ROLLOUTREQUEST']._serialized_end=369
+  _globals['_ROLLOUTREQUEST_PARAMSENTRY']._serialized_start=324
+  _globals['_ROLLOUTREQUEST_PARAMSENTRY']._serialized_end=369
+  _globals['_SERIES']._serialized_start=371
+  _globals['_SERIES']._serialized_end=425
+  _globals['_ROLLOUTRESULT']._serialized_start=428
+  _globals['_ROLLOUTRESULT']._serialized_end=872
+  _globals['_ROLLOUTRESULT_METRICSENTRY']._serialized_start=764
+  _globals['_ROLLOUTRESULT_METRICSENTRY']._serialized_end=810
+  _globals['_ROLLOUTRESULT_SERIESENTRY']._serialized_start=812
+  _globals['_ROLLOUTRESULT_SERIESENTRY']._serialized_end=872
+  _globals['_RESETREQUEST']._serialized_start=875
+  _globals['_RESETREQUEST']._serialized_end=1014
+  _globals['_RESETREQUEST_PARAMSENTRY']._serialized_start=324
+  _globals['_RESETREQUEST_PARAMSENTRY']._serialized_end=369
+  _globals['_STEPREQUEST']._serialized_start=1016
+  _globals['_STEPREQUEST']._serialized_end=1045
+  _globals['_TENSOR']._serialized_start=1047
+  _globals['_TENSOR']._serialized_end=1086
+  _globals['_STEPRESULT']._serialized_start=1089
+  _globals['_STEPRESULT']._serialized_end=1531
+  _globals['_STEPRESULT_REWARDTERMSENTRY']._serialized_start=1346
+  _globals['_STEPRESULT_REWARDTERMSENTRY']._serialized_end=1396
+  _globals['_STEPRESULT_OBSERVATIONSENTRY']._serialized_start=1398
+  _globals['_STEPRESULT_OBSERVATIONSENTRY']._serialized_end=1464
+  _globals['_STEPRESULT_IMAGESENTRY']._serialized_start=1466
+  _globals['_STEPRESULT_IMAGESENTRY']._serialized_end=1531
+  _globals['_ACTIONSPACE']._serialized_start=1533
+  _globals['_ACTIONSPACE']._serialized_end=1636
+  _globals['_OBSERVATIONSPEC']._serialized_start=1638
+  _globals['_OBSERVATIONSPEC']._serialized_end=1699
+  _globals['_WORLDSPEC']._serialized_start=1702
+  _globals['_WORLDSPEC']._serialized_end=1906
+  _globals['_WORLDINFO']._serialized_start=1908
+  _globals['_WORLDINFO']._serialized_end=2000
+  _globals['_MARKERSET']._serialized_start=2002
+  _globals['_MARKERSET']._serialized_end=2100
+  _globals['_TOPOLOGYSTATE']._serialized_start=2102
+  _globals['_TOPOLOGYSTATE']._serialized_end=2182
+  _globals['_EPISODESUMMARY']._serialized_start=2185
+  _globals['_EPISODESUMMARY']._serialized_end=2329
+  _globals['_INFOREQUEST']._serialized_start=2331
+  _globals['_INFOREQUEST']._serialized_end=2344
 # @@protoc_insertion_point(module_scope)

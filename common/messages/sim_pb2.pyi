@@ -1,3 +1,4 @@
+from foxglove_schemas_protobuf import RawImage_pb2 as _RawImage_pb2
 from google.protobuf.internal import containers as _containers
 from google.protobuf import descriptor as _descriptor
 from google.protobuf import message as _message
@@ -43,8 +44,18 @@ class RolloutRequest(_message.Message):
     demonstration: bool
     def __init__(self, world: _Optional[str] = ..., seed: _Optional[int] = ..., params: _Optional[_Mapping[str, float]] = ..., trajectory: _Optional[_Union[Trajectory, _Mapping]] = ..., render: _Optional[bool] = ..., episode_id: _Optional[str] = ..., demonstration: _Optional[bool] = ...) -> None: ...
 
+class Series(_message.Message):
+    __slots__ = ("shape", "values", "names")
+    SHAPE_FIELD_NUMBER: _ClassVar[int]
+    VALUES_FIELD_NUMBER: _ClassVar[int]
+    NAMES_FIELD_NUMBER: _ClassVar[int]
+    shape: _containers.RepeatedScalarFieldContainer[int]
+    values: _containers.RepeatedScalarFieldContainer[float]
+    names: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, shape: _Optional[_Iterable[int]] = ..., values: _Optional[_Iterable[float]] = ..., names: _Optional[_Iterable[str]] = ...) -> None: ...
+
 class RolloutResult(_message.Message):
-    __slots__ = ("episode_id", "world", "worker", "seed", "steps", "sim_time_ns", "wall_time_s", "rewards", "total_reward", "success", "topology_names", "topology", "metrics", "trajectory")
+    __slots__ = ("episode_id", "world", "worker", "seed", "steps", "sim_time_ns", "wall_time_s", "rewards", "total_reward", "success", "metrics", "trajectory", "series")
     class MetricsEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
@@ -52,6 +63,13 @@ class RolloutResult(_message.Message):
         key: str
         value: float
         def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    class SeriesEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: Series
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[_Union[Series, _Mapping]] = ...) -> None: ...
     EPISODE_ID_FIELD_NUMBER: _ClassVar[int]
     WORLD_FIELD_NUMBER: _ClassVar[int]
     WORKER_FIELD_NUMBER: _ClassVar[int]
@@ -62,10 +80,9 @@ class RolloutResult(_message.Message):
     REWARDS_FIELD_NUMBER: _ClassVar[int]
     TOTAL_REWARD_FIELD_NUMBER: _ClassVar[int]
     SUCCESS_FIELD_NUMBER: _ClassVar[int]
-    TOPOLOGY_NAMES_FIELD_NUMBER: _ClassVar[int]
-    TOPOLOGY_FIELD_NUMBER: _ClassVar[int]
     METRICS_FIELD_NUMBER: _ClassVar[int]
     TRAJECTORY_FIELD_NUMBER: _ClassVar[int]
+    SERIES_FIELD_NUMBER: _ClassVar[int]
     episode_id: str
     world: str
     worker: str
@@ -76,11 +93,10 @@ class RolloutResult(_message.Message):
     rewards: _containers.RepeatedScalarFieldContainer[float]
     total_reward: float
     success: bool
-    topology_names: _containers.RepeatedScalarFieldContainer[str]
-    topology: _containers.RepeatedScalarFieldContainer[float]
     metrics: _containers.ScalarMap[str, float]
     trajectory: Trajectory
-    def __init__(self, episode_id: _Optional[str] = ..., world: _Optional[str] = ..., worker: _Optional[str] = ..., seed: _Optional[int] = ..., steps: _Optional[int] = ..., sim_time_ns: _Optional[int] = ..., wall_time_s: _Optional[float] = ..., rewards: _Optional[_Iterable[float]] = ..., total_reward: _Optional[float] = ..., success: _Optional[bool] = ..., topology_names: _Optional[_Iterable[str]] = ..., topology: _Optional[_Iterable[float]] = ..., metrics: _Optional[_Mapping[str, float]] = ..., trajectory: _Optional[_Union[Trajectory, _Mapping]] = ...) -> None: ...
+    series: _containers.MessageMap[str, Series]
+    def __init__(self, episode_id: _Optional[str] = ..., world: _Optional[str] = ..., worker: _Optional[str] = ..., seed: _Optional[int] = ..., steps: _Optional[int] = ..., sim_time_ns: _Optional[int] = ..., wall_time_s: _Optional[float] = ..., rewards: _Optional[_Iterable[float]] = ..., total_reward: _Optional[float] = ..., success: _Optional[bool] = ..., metrics: _Optional[_Mapping[str, float]] = ..., trajectory: _Optional[_Union[Trajectory, _Mapping]] = ..., series: _Optional[_Mapping[str, Series]] = ...) -> None: ...
 
 class ResetRequest(_message.Message):
     __slots__ = ("world", "seed", "params")
@@ -105,8 +121,16 @@ class StepRequest(_message.Message):
     action: _containers.RepeatedScalarFieldContainer[float]
     def __init__(self, action: _Optional[_Iterable[float]] = ...) -> None: ...
 
+class Tensor(_message.Message):
+    __slots__ = ("shape", "values")
+    SHAPE_FIELD_NUMBER: _ClassVar[int]
+    VALUES_FIELD_NUMBER: _ClassVar[int]
+    shape: _containers.RepeatedScalarFieldContainer[int]
+    values: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, shape: _Optional[_Iterable[int]] = ..., values: _Optional[_Iterable[float]] = ...) -> None: ...
+
 class StepResult(_message.Message):
-    __slots__ = ("stamp_ns", "step", "observation", "reward", "reward_terms", "done", "topology")
+    __slots__ = ("stamp_ns", "step", "reward", "reward_terms", "done", "observations", "images", "success")
     class RewardTermsEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
@@ -114,40 +138,95 @@ class StepResult(_message.Message):
         key: str
         value: float
         def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
-    STAMP_NS_FIELD_NUMBER: _ClassVar[int]
-    STEP_FIELD_NUMBER: _ClassVar[int]
-    OBSERVATION_FIELD_NUMBER: _ClassVar[int]
-    REWARD_FIELD_NUMBER: _ClassVar[int]
-    REWARD_TERMS_FIELD_NUMBER: _ClassVar[int]
-    DONE_FIELD_NUMBER: _ClassVar[int]
-    TOPOLOGY_FIELD_NUMBER: _ClassVar[int]
-    stamp_ns: int
-    step: int
-    observation: _containers.RepeatedScalarFieldContainer[float]
-    reward: float
-    reward_terms: _containers.ScalarMap[str, float]
-    done: bool
-    topology: _containers.RepeatedScalarFieldContainer[float]
-    def __init__(self, stamp_ns: _Optional[int] = ..., step: _Optional[int] = ..., observation: _Optional[_Iterable[float]] = ..., reward: _Optional[float] = ..., reward_terms: _Optional[_Mapping[str, float]] = ..., done: _Optional[bool] = ..., topology: _Optional[_Iterable[float]] = ...) -> None: ...
-
-class WorldInfo(_message.Message):
-    __slots__ = ("worlds", "instance", "host", "action_size")
-    class ActionSizeEntry(_message.Message):
+    class ObservationsEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
         VALUE_FIELD_NUMBER: _ClassVar[int]
         key: str
-        value: int
-        def __init__(self, key: _Optional[str] = ..., value: _Optional[int] = ...) -> None: ...
+        value: Tensor
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[_Union[Tensor, _Mapping]] = ...) -> None: ...
+    class ImagesEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: _RawImage_pb2.RawImage
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[_Union[_RawImage_pb2.RawImage, _Mapping]] = ...) -> None: ...
+    STAMP_NS_FIELD_NUMBER: _ClassVar[int]
+    STEP_FIELD_NUMBER: _ClassVar[int]
+    REWARD_FIELD_NUMBER: _ClassVar[int]
+    REWARD_TERMS_FIELD_NUMBER: _ClassVar[int]
+    DONE_FIELD_NUMBER: _ClassVar[int]
+    OBSERVATIONS_FIELD_NUMBER: _ClassVar[int]
+    IMAGES_FIELD_NUMBER: _ClassVar[int]
+    SUCCESS_FIELD_NUMBER: _ClassVar[int]
+    stamp_ns: int
+    step: int
+    reward: float
+    reward_terms: _containers.ScalarMap[str, float]
+    done: bool
+    observations: _containers.MessageMap[str, Tensor]
+    images: _containers.MessageMap[str, _RawImage_pb2.RawImage]
+    success: bool
+    def __init__(self, stamp_ns: _Optional[int] = ..., step: _Optional[int] = ..., reward: _Optional[float] = ..., reward_terms: _Optional[_Mapping[str, float]] = ..., done: _Optional[bool] = ..., observations: _Optional[_Mapping[str, Tensor]] = ..., images: _Optional[_Mapping[str, _RawImage_pb2.RawImage]] = ..., success: _Optional[bool] = ...) -> None: ...
+
+class ActionSpace(_message.Message):
+    __slots__ = ("size", "names", "low", "high", "discrete", "labels")
+    SIZE_FIELD_NUMBER: _ClassVar[int]
+    NAMES_FIELD_NUMBER: _ClassVar[int]
+    LOW_FIELD_NUMBER: _ClassVar[int]
+    HIGH_FIELD_NUMBER: _ClassVar[int]
+    DISCRETE_FIELD_NUMBER: _ClassVar[int]
+    LABELS_FIELD_NUMBER: _ClassVar[int]
+    size: int
+    names: _containers.RepeatedScalarFieldContainer[str]
+    low: _containers.RepeatedScalarFieldContainer[float]
+    high: _containers.RepeatedScalarFieldContainer[float]
+    discrete: int
+    labels: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, size: _Optional[int] = ..., names: _Optional[_Iterable[str]] = ..., low: _Optional[_Iterable[float]] = ..., high: _Optional[_Iterable[float]] = ..., discrete: _Optional[int] = ..., labels: _Optional[_Iterable[str]] = ...) -> None: ...
+
+class ObservationSpec(_message.Message):
+    __slots__ = ("name", "shape", "image")
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    SHAPE_FIELD_NUMBER: _ClassVar[int]
+    IMAGE_FIELD_NUMBER: _ClassVar[int]
+    name: str
+    shape: _containers.RepeatedScalarFieldContainer[int]
+    image: str
+    def __init__(self, name: _Optional[str] = ..., shape: _Optional[_Iterable[int]] = ..., image: _Optional[str] = ...) -> None: ...
+
+class WorldSpec(_message.Message):
+    __slots__ = ("name", "control_dt_ns", "actions", "observations", "streams", "series", "metrics", "demonstration")
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    CONTROL_DT_NS_FIELD_NUMBER: _ClassVar[int]
+    ACTIONS_FIELD_NUMBER: _ClassVar[int]
+    OBSERVATIONS_FIELD_NUMBER: _ClassVar[int]
+    STREAMS_FIELD_NUMBER: _ClassVar[int]
+    SERIES_FIELD_NUMBER: _ClassVar[int]
+    METRICS_FIELD_NUMBER: _ClassVar[int]
+    DEMONSTRATION_FIELD_NUMBER: _ClassVar[int]
+    name: str
+    control_dt_ns: int
+    actions: ActionSpace
+    observations: _containers.RepeatedCompositeFieldContainer[ObservationSpec]
+    streams: _containers.RepeatedScalarFieldContainer[str]
+    series: _containers.RepeatedScalarFieldContainer[str]
+    metrics: _containers.RepeatedScalarFieldContainer[str]
+    demonstration: bool
+    def __init__(self, name: _Optional[str] = ..., control_dt_ns: _Optional[int] = ..., actions: _Optional[_Union[ActionSpace, _Mapping]] = ..., observations: _Optional[_Iterable[_Union[ObservationSpec, _Mapping]]] = ..., streams: _Optional[_Iterable[str]] = ..., series: _Optional[_Iterable[str]] = ..., metrics: _Optional[_Iterable[str]] = ..., demonstration: _Optional[bool] = ...) -> None: ...
+
+class WorldInfo(_message.Message):
+    __slots__ = ("worlds", "instance", "host", "specs")
     WORLDS_FIELD_NUMBER: _ClassVar[int]
     INSTANCE_FIELD_NUMBER: _ClassVar[int]
     HOST_FIELD_NUMBER: _ClassVar[int]
-    ACTION_SIZE_FIELD_NUMBER: _ClassVar[int]
+    SPECS_FIELD_NUMBER: _ClassVar[int]
     worlds: _containers.RepeatedScalarFieldContainer[str]
     instance: str
     host: str
-    action_size: _containers.ScalarMap[str, int]
-    def __init__(self, worlds: _Optional[_Iterable[str]] = ..., instance: _Optional[str] = ..., host: _Optional[str] = ..., action_size: _Optional[_Mapping[str, int]] = ...) -> None: ...
+    specs: _containers.RepeatedCompositeFieldContainer[WorldSpec]
+    def __init__(self, worlds: _Optional[_Iterable[str]] = ..., instance: _Optional[str] = ..., host: _Optional[str] = ..., specs: _Optional[_Iterable[_Union[WorldSpec, _Mapping]]] = ...) -> None: ...
 
 class MarkerSet(_message.Message):
     __slots__ = ("stamp_ns", "frame_id", "names", "positions", "visible")

@@ -5,9 +5,9 @@ from __future__ import annotations
 import sys
 
 from common.runner import service_main
-from services.logger.service import LoggerConfig, LoggerService
+from services.logger.service import LoggerService
 
-main = service_main(LoggerService, LoggerConfig)
+main = service_main(LoggerService)
 
 if __name__ == "__main__":
     sys.exit(main())

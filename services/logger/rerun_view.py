@@ -14,60 +14,12 @@ import rerun as rr
 from google.protobuf.message import Message
 
 from common import keys
-
-# Foxglove RawImage encodings -> (numpy dtype, channels, kind, metre scale for depth)
-_IMAGE_ENCODINGS = {
-    "32FC1": (np.float32, 1, "depth", 1.0),
-    "16UC1": (np.uint16, 1, "depth", 1000.0),  # millimetres
-    "mono16": (np.uint16, 1, "depth", 1000.0),
-    "rgb8": (np.uint8, 3, "rgb", None),
-    "bgr8": (np.uint8, 3, "bgr", None),
-    "rgba8": (np.uint8, 4, "rgba", None),
-    "mono8": (np.uint8, 1, "mono", None),
-}
+from common.messages import convert
 
 _STATUS_SCALARS = ("received", "published", "errors", "queries", "received_per_s", "published_per_s")
 
-# Foxglove PackedElementField numeric types -> numpy dtypes
-_FIELD_TYPES = {1: np.uint8, 2: np.int8, 3: np.uint16, 4: np.int16, 5: np.uint32, 6: np.int32, 7: np.float32, 8: np.float64}
-
-
-def _stamp_ns(msg: Message) -> int | None:
-    if hasattr(msg, "stamp_ns"):
-        return int(msg.stamp_ns)
-    if msg.DESCRIPTOR.fields_by_name.get("timestamp") is not None and msg.HasField("timestamp"):
-        return msg.timestamp.seconds * 1_000_000_000 + msg.timestamp.nanos
-    return None
-
-
-def point_cloud_xyz(msg) -> np.ndarray:
-    """(N, 3) float64 positions of a ``foxglove.PointCloud`` from its x, y, z packed fields."""
-    fields = {f.name: f for f in msg.fields}
-    if not {"x", "y", "z"} <= set(fields) or msg.point_stride == 0:
-        raise ValueError("point cloud has no x, y, z fields")
-    n = len(msg.data) // msg.point_stride
-    buf = np.frombuffer(msg.data, dtype=np.uint8, count=n * msg.point_stride).reshape(n, msg.point_stride)
-    cols = []
-    for name in "xyz":
-        f = fields[name]
-        dt = np.dtype(_FIELD_TYPES[f.type])
-        cols.append(buf[:, f.offset : f.offset + dt.itemsize].copy().view(dt).reshape(n).astype(np.float64))
-    return np.stack(cols, axis=1)
-
-
-def image_array(msg) -> tuple[np.ndarray, str, float | None]:
-    """A ``foxglove.RawImage`` as (array, kind, metre scale); ``ValueError`` for an unknown layout."""
-    spec = _IMAGE_ENCODINGS.get(msg.encoding)
-    if spec is None:
-        raise ValueError(f"image encoding {msg.encoding!r} not supported")
-    dtype, ch, kind, meter = spec
-    row = msg.width * ch * np.dtype(dtype).itemsize
-    step = msg.step or row
-    if step < row or len(msg.data) < step * msg.height:
-        raise ValueError(f"image {msg.width}x{msg.height} {msg.encoding} needs {step * msg.height} bytes, has {len(msg.data)}")
-    buf = np.frombuffer(msg.data, dtype=np.uint8, count=step * msg.height).reshape(msg.height, step)[:, :row]
-    arr = buf.copy().view(dtype).reshape(msg.height, msg.width, ch) if ch > 1 else buf.copy().view(dtype).reshape(msg.height, msg.width)
-    return arr, kind, meter
+# RawImage encodings -> how Rerun shows them (depth images with their metre scale)
+_IMAGE_KINDS = {"32FC1": "depth", "16UC1": "depth", "mono16": "depth", "bgr8": "bgr"}
 
 
 class RerunStreamer:
@@ -94,7 +46,7 @@ class RerunStreamer:
         """Log one message at its entity path; False if its type has no Rerun view (it is still in the MCAP)."""
         entity = keys.entity_path(key)
         self.rec.set_time("log_time", timestamp=np.datetime64(log_time_ns, "ns"))
-        stamp = _stamp_ns(msg)
+        stamp = convert.stamp_ns(msg)
         if stamp is not None:
             self.rec.set_time("stamp", duration=np.timedelta64(stamp, "ns"))
         name = msg.DESCRIPTOR.full_name
@@ -108,9 +60,10 @@ class RerunStreamer:
 
     # -- Foxglove schemas
     def _log_foxglove_RawImage(self, entity: str, msg) -> None:
-        arr, kind, meter = image_array(msg)
+        arr = convert.image_array(msg)
+        kind = _IMAGE_KINDS.get(msg.encoding)
         if kind == "depth":
-            self.rec.log(entity, rr.DepthImage(arr, meter=meter))
+            self.rec.log(entity, rr.DepthImage(arr, meter=1.0 / convert.DEPTH_SCALE_M[msg.encoding]))
         elif kind == "bgr":
             self.rec.log(entity, rr.Image(arr[..., ::-1].copy()))
         else:
@@ -118,10 +71,10 @@ class RerunStreamer:
 
     def _log_foxglove_CameraCalibration(self, entity: str, msg) -> None:
         if len(msg.K) == 9:
-            self.rec.log(entity, rr.Pinhole(image_from_camera=np.asarray(msg.K).reshape(3, 3), resolution=[msg.width, msg.height]))
+            self.rec.log(entity, rr.Pinhole(image_from_camera=convert.intrinsics(msg), resolution=[msg.width, msg.height]))
 
     def _log_foxglove_PointCloud(self, entity: str, msg) -> None:
-        self.rec.log(entity, rr.Points3D(point_cloud_xyz(msg)))
+        self.rec.log(entity, rr.Points3D(convert.cloud_points(msg)))
 
     def _log_foxglove_FrameTransforms(self, entity: str, msg) -> None:
         for t in msg.transforms:

@@ -1,15 +1,15 @@
 """Logger service: every sample under ``<ns>/**`` in; MCAP files (and a Rerun stream/.rrd) out.
 
 Samples are decoded (to reject what is not a valid message of the schema its encoding names) on
-the Zenoh thread, then queued, bounded in bytes, for one writer thread: a full queue blocks the
-subscriber, which back-pressures publishers (congestion control BLOCK) instead of losing samples.
-Rerun gets its own queue and drops when it is full (the MCAP is the record; Rerun is the view).
+the Zenoh thread, then wait in the base's ``queue`` input (bounded in bytes) for the writer
+thread: a full queue blocks the subscriber, which back-pressures publishers (congestion control
+BLOCK) instead of losing samples. The writer hands what Rerun shows to a second, dropping queue
+(the MCAP is the record; Rerun is the view). The main thread's tick flushes an idle file.
 Queryable ``control``: ``valet.LoggerControl`` -> ``valet.LoggerState`` (status, rotate, stop, start).
 """
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
 from dataclasses import dataclass
@@ -21,7 +21,8 @@ from google.protobuf.message import Message
 from common import keys, messages
 from common.bus import Bus, RawSample
 from common.messages import core_pb2
-from common.service import BoundedQueue, QueryContext, Service, ServiceError
+from common.inputs import BoundedQueue
+from common.service import QueryContext, Service, ServiceError
 from services.logger.recorder import McapRecorder, SchemaConflict
 from services.logger.rerun_view import RerunStreamer
 
@@ -81,54 +82,46 @@ def _publish_time(msg: Message, log_time_ns: int) -> int:
 
 class LoggerService(Service):
     name = "logger"
+    config_class = LoggerConfig
 
     def __init__(self, bus: Bus, config: LoggerConfig, *, instance: str = "logger-0", namespace: str = keys.DEFAULT_NAMESPACE, **kw):
-        super().__init__(bus, instance=instance, namespace=namespace, **kw)
-        self.config = config
-        self._queue = BoundedQueue(int(config.queue_mb * 1024 * 1024))
-        self._rerun_queue: queue.Queue = queue.Queue(maxsize=max(1, config.rerun_queue))
+        super().__init__(bus, config, instance=instance, namespace=namespace, **kw)
+        # Rerun's queue is bounded in messages (what the view lags by), not bytes; it drops when full.
+        self._rerun_queue = BoundedQueue(max(1, config.rerun_queue))
         self._rerun_dropped = 0
         self._recorder: McapRecorder | None = None
         self._rerun: RerunStreamer | None = None
         self._files: list[Path] = []
         self._rrd_path = ""
         self._rec_lock = threading.Lock()
-        self._writer: threading.Thread | None = None
         self._rerun_thread: threading.Thread | None = None
-        self._sub = self.input(f"{namespace}/{config.subscribe}", self._on_sample)
+        self.input(f"{namespace}/{config.subscribe}", self._on_sample, mode="queue",
+                   max_bytes=int(config.queue_mb * 1024 * 1024), when_full="block", name="record")
         self.queryable(keys.Topic.CONTROL, self._on_control, core_pb2.LoggerControl, workers=0)
         self._start_recording()
 
-    # -------------------------------------------------------------- intake
+    # -------------------------------------------------------------- writer
     def _on_sample(self, msg: Message, sample: RawSample) -> None:
+        """On the input's thread: one sample into the MCAP, and to Rerun when it has a view."""
         log_time = sample.timestamp_ns or time.time_ns()
-        self._queue.put((sample.key, msg.DESCRIPTOR.full_name, sample.payload, log_time, _publish_time(msg, log_time)), len(sample.payload))
-        if self._rerun is not None and self._rerun.shows(msg.DESCRIPTOR.full_name):
-            try:
-                self._rerun_queue.put_nowait((sample.key, msg, log_time))
-            except queue.Full:
+        key, schema = sample.key, msg.DESCRIPTOR.full_name
+        with self._rec_lock:
+            rec = self._recorder
+            if rec is not None:
+                try:
+                    rec.write(key, schema, sample.payload, log_time_ns=log_time, publish_time_ns=_publish_time(msg, log_time))
+                except SchemaConflict as exc:
+                    self.record_error("schema_conflict", key, str(exc))
+                rec.maybe_flush()
+        if self._rerun is not None and self._rerun.shows(schema):
+            if not self._rerun_queue.offer((key, msg, log_time), 1):
                 self._rerun_dropped += 1
 
-    # -------------------------------------------------------------- writer
-    def _write_loop(self) -> None:
-        period = self.config.flush_ms / 1000.0
-        while True:
-            try:
-                item = self._queue.get(timeout=period / 2)
-            except queue.Empty:
-                item = None
-            if item is _STOP:
-                break
-            with self._rec_lock:
-                rec = self._recorder
-                if item is not None and rec is not None:
-                    key, schema, payload, log_time, pub_time = item
-                    try:
-                        rec.write(key, schema, payload, log_time_ns=log_time, publish_time_ns=pub_time)
-                    except SchemaConflict as exc:
-                        self.record_error("schema_conflict", key, str(exc))
-                if rec is not None:
-                    rec.maybe_flush()
+    def tick(self) -> None:
+        """Main thread, every 10 ms: flush a file that no sample came to (a kill -9 loses <= flush_ms)."""
+        with self._rec_lock:
+            if self._recorder is not None:
+                self._recorder.maybe_flush()
 
     def _rerun_loop(self) -> None:
         while True:
@@ -218,8 +211,6 @@ class LoggerService(Service):
 
     # ----------------------------------------------------------- lifecycle
     def on_start(self) -> None:
-        self._writer = threading.Thread(target=self._write_loop, name="mcap-writer", daemon=True)
-        self._writer.start()
         if self._rerun is not None:
             self._rerun_thread = threading.Thread(target=self._rerun_loop, name="rerun", daemon=True)
             self._rerun_thread.start()
@@ -227,14 +218,10 @@ class LoggerService(Service):
             self.log.info("recording to %s", p)
 
     def on_stop(self) -> None:
-        # Stop intake first, then drain: SIGTERM loses nothing that reached the logger.
-        self.undeclare(self._sub)
-        self._queue.put(_STOP, 0)
-        if self._writer is not None:
-            self._writer.join()
+        # The base stopped intake and drained the queue before this: SIGTERM loses nothing that reached the logger.
         self._stop_recording()
         if self._rerun is not None:
-            self._rerun_queue.put(_STOP)
+            self._rerun_queue.put(_STOP, 0)
             if self._rerun_thread is not None:
                 self._rerun_thread.join(timeout=60)
             self._rerun.close()

@@ -70,8 +70,11 @@ def _mcap(argv: list[str]) -> int:
     return 0
 
 
-def main(argv: list[str]) -> int:
-    if not argv or argv[0] not in ("replay", "mcap"):
-        print("valet: expected 'replay' or 'mcap'", file=sys.stderr)
-        return 2
-    return _replay(argv[1:]) if argv[0] == "replay" else _mcap(argv[1:])
+def replay_main(argv: list[str]) -> int:
+    """``valet replay ...``"""
+    return _replay(argv)
+
+
+def mcap_main(argv: list[str]) -> int:
+    """``valet mcap ...``"""
+    return _mcap(argv)

@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-import os
 import sys
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen software rendering; set before MuJoCo loads
+from common.runner import service_main
+from services.simulator.service import SimulatorService
 
-from common.runner import service_main  # noqa: E402
-from services.simulator.service import SimulatorConfig, SimulatorService  # noqa: E402
-
-main = service_main(SimulatorService, SimulatorConfig)
+main = service_main(SimulatorService)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -1,35 +1,37 @@
-"""Simulator service (a rollout worker): rollout/reset/step/info queries in; results, sensor streams out.
+"""Simulator service (a rollout worker): rollout/reset/step/info queries in; results and the worlds' streams out.
 
 Queryables (``<ns>/simulator/<instance>/...``): ``rollout`` (``valet.RolloutRequest`` ->
 ``valet.RolloutResult``), ``reset`` (``valet.ResetRequest`` -> ``valet.StepResult``), ``step``
-(``valet.StepRequest`` -> ``valet.StepResult``) and ``info``. With ``render`` on, a rollout streams
-the camera (Foxglove RawImage + CameraCalibration), markers, joints, tf and the topology state.
-One physics thread: queries wait their turn. A malformed request or a trajectory that makes the
-physics diverge is answered with an error naming the cause; the worker resets and keeps serving.
+(``valet.StepRequest`` -> ``valet.StepResult``) and ``info`` (``valet.WorldInfo``: every served
+world's spec). The service knows no particular world: it reads each world's spec
+(``services.simulator.world.WorldSpec``) for the action space, the control period, the streams a
+rendered rollout publishes (declared up front, the union over the served worlds), the per-step
+series and final metrics of a result, and the observations of a step (images as
+``foxglove.RawImage``). One physics thread: queries wait their turn. A malformed request or a
+trajectory that makes the physics diverge is answered with an error naming the cause; the worker
+resets and keeps serving. A rollout checks its query once a control step: when the service is
+stopping (SIGINT/SIGTERM) or the caller's deadline has passed it ends with ``shutdown`` /
+``timeout``, so a 30 s rollout never outlives the launcher's grace.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import threading
-import time
 import typing
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
-from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
-from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
-from foxglove_schemas_protobuf.JointStates_pb2 import JointStates
-from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 
-from common import keys, topology
+from common import keys
 from common.bus import Bus
-from common.messages import sim_pb2
-from common.service import QueryContext, Service, ServiceError
+from common.messages import convert, sim_pb2
+from common.service import Output, QueryContext, Service, ServiceError
 from services.simulator import world as worlds
 from services.simulator.rollout import run_rollout
-from services.simulator.world import PhysicsDiverged, State
+from services.simulator.world import PhysicsDiverged, State, World, WorldSpec
 
 
 @dataclass(frozen=True)
@@ -38,6 +40,8 @@ class SimulatorConfig:
 
     worlds: tuple[str, ...] = ("dressing",)
     """Worlds this worker serves (names of services.simulator.world.WORLDS)."""
+    plugins: tuple[str, ...] = ()
+    """Python modules imported at start that register more worlds (services.simulator.world.register_world)."""
     camera_hz: float = 15.0
     """Rate of the sensor streams during a rendered rollout, frames per simulated second."""
     max_steps: int = 5000
@@ -46,19 +50,43 @@ class SimulatorConfig:
     """Rollout requests waiting for the physics thread beyond this are refused ("busy")."""
     demo_on_start: bool = False
     """Run one rendered, streamed demonstration episode of the first world when the worker starts."""
-    demo_shoulder_deg: float = 75.0
-    """Shoulder inclination of that episode, degrees from the vertical."""
-    demo_head_deg: float = 30.0
-    """Head inclination of that episode, degrees from the vertical."""
+    demo_params: tuple[str, ...] = ()
+    """World parameters of that episode, NAME=VALUE (e.g. shoulder_inclination_deg=70); the world's defaults otherwise."""
 
     def validate(self) -> None:
+        worlds.load_plugins(self.plugins)
         unknown = [w for w in self.worlds if w not in worlds.WORLDS]
         if unknown:
             raise ValueError(f"worlds: unknown world {unknown[0]!r} (known: {', '.join(sorted(worlds.WORLDS))})")
+        if not self.worlds:
+            raise ValueError("worlds: name at least one world")
         if not 0 < self.camera_hz <= 120:
             raise ValueError(f"camera_hz: must be in (0, 120], got {self.camera_hz}")
         if self.max_steps < 1:
             raise ValueError(f"max_steps: must be >= 1, got {self.max_steps}")
+        try:
+            parse_assignments(self.demo_params)
+        except ValueError as exc:
+            raise ValueError(f"demo_params: {exc}") from None
+        if self.demo_on_start and not worlds.world_spec(self.worlds[0]).demonstration:
+            raise ValueError(f"demo_on_start: world {self.worlds[0]!r} has no scripted demonstration")
+
+
+def parse_assignments(items: typing.Iterable[str]) -> dict[str, float]:
+    """``["a=1", "b.c=2.5"]`` -> {"a": 1.0, "b.c": 2.5} (world parameters as the wire carries them)."""
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise ValueError(f"expected NAME=VALUE, got {item!r}")
+        text = value.strip().lower()
+        try:
+            out[name.strip()] = {"true": 1.0, "false": 0.0}[text] if text in ("true", "false") else float(text)
+        except ValueError:
+            raise ValueError(f"{name.strip()}: {value!r} is not a number") from None
+        if not np.isfinite(out[name.strip()]):
+            raise ValueError(f"{name.strip()}: must be finite, got {value!r}")
+    return out
 
 
 def params_from_map(params_cls: type, values: typing.Mapping[str, float], *, base: Any = None, prefix: str = "") -> Any:
@@ -103,38 +131,56 @@ def params_from_map(params_cls: type, values: typing.Mapping[str, float], *, bas
         raise ServiceError("validation", str(exc)) from None
 
 
-def _stamp(msg, t_ns: int) -> None:
-    msg.timestamp.seconds, msg.timestamp.nanos = divmod(int(t_ns), 1_000_000_000)
+def spec_message(spec: WorldSpec) -> sim_pb2.WorldSpec:
+    """A world's spec as the wire carries it (``info`` replies)."""
+    a = spec.actions
+    return sim_pb2.WorldSpec(
+        name=spec.name,
+        control_dt_ns=spec.control_dt_ns,
+        actions=sim_pb2.ActionSpace(size=a.size, names=list(a.names), low=list(a.low), high=list(a.high),
+                                    discrete=a.discrete, labels=list(a.labels)),
+        observations=[sim_pb2.ObservationSpec(name=o.name, shape=list(o.shape), image=o.image) for o in spec.observations],
+        streams=[s.topic for s in spec.streams],
+        series=list(spec.series),
+        metrics=list(spec.metrics),
+        demonstration=spec.demonstration,
+    )
 
 
 class SimulatorService(Service):
     name = "simulator"
+    config_class = SimulatorConfig
 
     def __init__(self, bus: Bus, config: SimulatorConfig, *, instance: str = "sim-0", namespace: str = keys.DEFAULT_NAMESPACE, **kw):
-        super().__init__(bus, instance=instance, namespace=namespace, **kw)
-        self.config = config
-        T = keys.Topic
-        self.out_rgb = self.output(T.CAMERA_RGB, RawImage)
-        self.out_depth = self.output(T.CAMERA_DEPTH, RawImage)
-        self.out_info = self.output(T.CAMERA_INFO, CameraCalibration)
-        self.out_markers = self.output(T.MARKERS, sim_pb2.MarkerSet)
-        self.out_joints = self.output(T.JOINTS, JointStates)
-        self.out_tf = self.output(T.TF, FrameTransforms)
-        self.out_topology = self.output(T.TOPOLOGY, sim_pb2.TopologyState)
-        self.out_episode = self.output(T.EPISODE, sim_pb2.EpisodeSummary)
+        super().__init__(bus, config, instance=instance, namespace=namespace, **kw)
+        worlds.load_plugins(config.plugins)
+        # Every stream any served world publishes, declared now (the graph and the logger see them).
+        self._streams: dict[str, Output] = {}
+        for name in config.worlds:
+            for st in worlds.world_spec(name).streams:
+                out = self._streams.get(st.topic)
+                if out is None:
+                    self._streams[st.topic] = self.output(st.topic, st.schema)
+                elif out.msg_type is not st.schema:
+                    raise ValueError(f"worlds: {name!r} publishes {st.topic} as {st.schema.DESCRIPTOR.full_name}, "
+                                     f"another served world as {out.msg_type.DESCRIPTOR.full_name}")
+        self.out_episode = self.output(keys.Topic.EPISODE, sim_pb2.EpisodeSummary)
         self._physics = threading.Lock()  # one physics thread: worlds are not thread-safe
-        self._worlds: dict[str, worlds.World] = {}
+        self._worlds: dict[str, World] = {}
         self._interactive: tuple[str, State] | None = None
         self.rollouts = 0
         self.steps = 0
         self.diverged = 0
+        self.busy = 0
+        """1 while a rollout runs (a status gauge: tests and tools see that a worker holds a request)"""
+        T = keys.Topic
         self.queryable(T.ROLLOUT, self._on_rollout, sim_pb2.RolloutRequest, max_pending=config.max_queued)
         self.queryable(T.RESET, self._on_reset, sim_pb2.ResetRequest)
         self.queryable(T.STEP, self._on_step, sim_pb2.StepRequest)
         self.queryable(T.INFO, self._on_info, sim_pb2.InfoRequest, workers=0)
 
     # ---------------------------------------------------------------- worlds
-    def world(self, name: str) -> worlds.World:
+    def world(self, name: str) -> World:
         if name not in self.config.worlds:
             raise ServiceError("validation", f"world {name!r} is not served here (serving: {', '.join(self.config.worlds)})")
         w = self._worlds.get(name)
@@ -142,46 +188,61 @@ class SimulatorService(Service):
             w = self._worlds[name] = worlds.make_world(name)
         return w
 
-    def _params(self, w: worlds.World, values, *, render: bool | None = None) -> Any:
+    def _params(self, w: World, values, *, render: bool | None = None) -> Any:
         p = params_from_map(type(w.params), values, base=type(w.params)())
-        if render is not None and hasattr(p, "render"):
-            p = dataclasses.replace(p, render=render)
+        field = w.spec(p).render_param
+        if render is not None and field:
+            p = dataclasses.replace(p, **{field: render})
         return p
+
+    @contextlib.contextmanager
+    def _physics_turn(self, ctx: QueryContext) -> Iterator[None]:
+        """Hold the physics thread; while waiting for it, give up when the query is cancelled."""
+        while not self._physics.acquire(timeout=0.05):
+            ctx.check()
+        try:
+            yield
+        finally:
+            self._physics.release()
 
     # --------------------------------------------------------------- queries
     def _on_rollout(self, req: sim_pb2.RolloutRequest, ctx: QueryContext) -> sim_pb2.RolloutResult:
         w = self.world(req.world)
         params = self._params(w, req.params, render=req.render)
+        spec = w.spec(params)
         traj = req.trajectory
         if req.demonstration:
             if traj.positions:
                 raise ServiceError("validation", "a demonstration rollout takes no trajectory")
-            demo = getattr(w, "demonstration", None)
-            if demo is None:
+            if not spec.demonstration:
                 raise ServiceError("validation", f"world {req.world!r} has no scripted demonstrator")
-            traj = sim_pb2.Trajectory(dof=w.action_size, positions=np.asarray(demo(params), dtype=np.float64).ravel().tolist())
-        if traj.dof != w.action_size:
-            raise ServiceError("validation", f"trajectory dof {traj.dof} != {req.world} action size {w.action_size}")
+            demo = np.asarray(w.demonstration(params), dtype=np.float64)  # type: ignore[attr-defined]
+            traj = sim_pb2.Trajectory(dof=spec.actions.size, positions=demo.ravel().tolist())
+        if traj.dof != spec.actions.size:
+            raise ServiceError("validation", f"trajectory dof {traj.dof} != {req.world} action size {spec.actions.size}")
         if len(traj.positions) == 0 or len(traj.positions) % traj.dof:
             raise ServiceError("validation", f"trajectory holds {len(traj.positions)} values, not a multiple of dof {traj.dof}")
         steps = len(traj.positions) // traj.dof
         if steps > self.config.max_steps:
             raise ServiceError("validation", f"trajectory of {steps} steps exceeds max_steps {self.config.max_steps}")
-        control_ns = int(round(getattr(params, "control_dt_s", 0.02) * 1e9))
-        if traj.dt_ns and traj.dt_ns != control_ns:
-            raise ServiceError("validation", f"trajectory dt {traj.dt_ns} ns != world control period {control_ns} ns")
+        if traj.dt_ns and traj.dt_ns != spec.control_dt_ns:  # 0: the world's own period
+            raise ServiceError("validation", f"trajectory dt {traj.dt_ns} ns != world control period {spec.control_dt_ns} ns")
         positions = np.asarray(traj.positions, dtype=np.float64).reshape(steps, traj.dof)
         frame_every_ns = int(1e9 / self.config.camera_hz)
-        with self._physics:
+        on_frame = (lambda f: self._publish_frame(w, f)) if req.render else None
+        with self._physics_turn(ctx):
+            self.busy = 1
             try:
-                out = run_rollout(w, params, int(req.seed), positions,
-                                  on_frame=self._publish_frame if req.render else None, frame_every_ns=frame_every_ns)
+                out = run_rollout(w, params, int(req.seed), positions, on_frame=on_frame, frame_every_ns=frame_every_ns,
+                                  on_step=lambda _s: ctx.check())
             except PhysicsDiverged as exc:
                 self.diverged += 1
                 self._worlds.pop(req.world, None)  # rebuilt on the next request: nothing of the blow-up survives
                 raise ServiceError("diverged", str(exc)) from None
             except ValueError as exc:
                 raise ServiceError("validation", str(exc)) from None
+            finally:
+                self.busy = 0
             self.rollouts += 1
             self.steps += out.steps
         res = sim_pb2.RolloutResult(
@@ -189,47 +250,55 @@ class SimulatorService(Service):
             sim_time_ns=out.sim_time_ns, wall_time_s=out.wall_time_s, total_reward=out.total_reward, success=out.success,
         )
         res.trajectory.CopyFrom(traj)
-        res.trajectory.dt_ns = control_ns
+        res.trajectory.dt_ns = spec.control_dt_ns
         res.rewards.extend(np.asarray(out.rewards, dtype=np.float64).tolist())
-        res.topology_names.extend(topology.POSE_NAMES)
-        res.topology.extend(np.asarray(out.topology, dtype=np.float64).ravel().tolist())
-        res.metrics.update({f"success/{k}": float(v) for k, v in out.success_parts.items()})
+        for name, arr in out.series.items():
+            s = res.series[name]
+            s.shape.extend(arr.shape[1:])
+            s.values.extend(np.asarray(arr, dtype=np.float64).ravel().tolist())
+            s.names.extend(spec.observation(name).names)
+        res.metrics.update(out.metrics)
         res.metrics.update({f"reward/{k}": float(np.sum(v)) for k, v in out.reward_terms.items() if np.isfinite(np.sum(v))})
         self.out_episode.publish(sim_pb2.EpisodeSummary(
             stamp_ns=out.sim_time_ns, episode_id=req.episode_id, world=req.world, steps=out.steps,
             total_reward=out.total_reward, success=out.success, wall_time_s=out.wall_time_s))
         return res
 
-    def _step_result(self, s: State) -> sim_pb2.StepResult:
-        r = sim_pb2.StepResult(stamp_ns=s.sim_time_ns, step=s.step, reward=float(s.reward), done=bool(s.done))
+    def _step_result(self, w: World, s: State) -> sim_pb2.StepResult:
+        r = sim_pb2.StepResult(stamp_ns=s.sim_time_ns, step=s.step, reward=float(s.reward), done=bool(s.done),
+                               success=bool(s.info.get("task_success", False)))
         r.reward_terms.update({k: float(v) for k, v in s.rewards.items()})
-        for name in ("joint_pos", "ctrl"):
-            if name in s.obs:
-                r.observation.extend(np.asarray(s.obs[name], dtype=np.float64).ravel().tolist())
-                break
-        if "topology" in s.obs:
-            r.topology.extend(np.asarray(s.obs["topology"], dtype=np.float64).ravel().tolist())
+        for o in w.spec(w.params).observations:
+            value = s.obs[o.name]
+            if o.image:
+                r.images[o.name].CopyFrom(convert.image_message(value, encoding=o.image, stamp_ns=s.sim_time_ns))
+            else:
+                r.observations[o.name].CopyFrom(convert.tensor(value))
         return r
 
     def _on_reset(self, req: sim_pb2.ResetRequest, ctx: QueryContext) -> sim_pb2.StepResult:
         w = self.world(req.world)
         params = self._params(w, req.params)
-        with self._physics:
+        with self._physics_turn(ctx):
             try:
                 s = w.reset(int(req.seed), params)
+            except PhysicsDiverged as exc:
+                self._worlds.pop(req.world, None)
+                raise ServiceError("diverged", str(exc)) from None
             except ValueError as exc:
                 raise ServiceError("validation", str(exc)) from None
             self._interactive = (req.world, s)
-        return self._step_result(s)
+            return self._step_result(w, s)
 
     def _on_step(self, req: sim_pb2.StepRequest, ctx: QueryContext) -> sim_pb2.StepResult:
-        with self._physics:
+        with self._physics_turn(ctx):
             if self._interactive is None:
                 raise ServiceError("state", "no interactive episode: send reset first")
             name, s = self._interactive
             w = self.world(name)
             try:
-                s = w.step(s, np.asarray(req.action, dtype=np.float64))
+                action = w.spec(w.params).actions.check(list(req.action))
+                s = w.step(s, action)
             except PhysicsDiverged as exc:
                 self.diverged += 1
                 self._interactive = None
@@ -239,56 +308,21 @@ class SimulatorService(Service):
                 raise ServiceError("validation", str(exc)) from None
             self._interactive = (name, s)
             self.steps += 1
-        return self._step_result(s)
+            return self._step_result(w, s)
 
     def _on_info(self, req: sim_pb2.InfoRequest, ctx: QueryContext) -> sim_pb2.WorldInfo:
         info = sim_pb2.WorldInfo(instance=self.instance, host=self.host)
         info.worlds.extend(self.config.worlds)
+        info.specs.extend(spec_message(worlds.world_spec(n)) for n in self.config.worlds)
         return info
 
     # --------------------------------------------------------------- streams
-    def _publish_frame(self, f) -> None:
-        t = f.stamp_ns
-        cam = f.camera
-        if f.depth is not None:
-            d = RawImage(frame_id=cam.frame_id, width=cam.width, height=cam.height, encoding="32FC1",
-                         step=cam.width * 4, data=np.ascontiguousarray(f.depth, dtype=np.float32).tobytes())
-            _stamp(d, t)
-            self.out_depth.publish(d)
-        if f.rgb is not None:
-            c = RawImage(frame_id=cam.frame_id, width=cam.width, height=cam.height, encoding="rgb8",
-                         step=cam.width * 3, data=np.ascontiguousarray(f.rgb, dtype=np.uint8).tobytes())
-            _stamp(c, t)
-            self.out_rgb.publish(c)
-        if f.depth is not None or f.rgb is not None:
-            K = np.asarray(cam.K, dtype=np.float64)
-            info = CameraCalibration(frame_id=cam.frame_id, width=cam.width, height=cam.height,
-                                     distortion_model=cam.distortion_model, D=list(cam.D), K=K.ravel().tolist(),
-                                     R=[1, 0, 0, 0, 1, 0, 0, 0, 1],
-                                     P=[K[0, 0], 0, K[0, 2], 0, 0, K[1, 1], K[1, 2], 0, 0, 0, 1, 0])
-            _stamp(info, t)
-            self.out_info.publish(info)
-        mk = np.asarray(f.markers, dtype=np.float64)
-        visible = np.isfinite(mk).all(axis=1)
-        ms = sim_pb2.MarkerSet(stamp_ns=t, frame_id="world", names=list(f.marker_names),
-                               positions=np.where(visible[:, None], mk, 0.0).ravel().tolist(), visible=visible.tolist())
-        self.out_markers.publish(ms)
-        js = JointStates()
-        _stamp(js, t)
-        for name, q, v in zip(f.joint_names, f.joint_positions, f.joint_velocities):
-            js.joints.add(name=name, position=float(q), velocity=float(v))
-        self.out_joints.publish(js)
-        tf = FrameTransforms()
-        for e in f.tf:
-            ft = tf.transforms.add(parent_frame_id=e.parent, child_frame_id=e.child)
-            _stamp(ft, t if e.stamp_ns is None else e.stamp_ns)
-            ft.translation.x, ft.translation.y, ft.translation.z = (float(x) for x in e.translation)
-            w, x, y, z = (float(v) for v in e.quaternion_wxyz)
-            ft.rotation.w, ft.rotation.x, ft.rotation.y, ft.rotation.z = w, x, y, z
-        self.out_tf.publish(tf)
-        if visible.all():
-            pose = topology.pose_vector(mk)
-            self.out_topology.publish(sim_pb2.TopologyState(stamp_ns=t, names=list(topology.POSE_NAMES), values=pose.tolist()))
+    def _publish_frame(self, w: World, frame: Any) -> None:
+        for topic, msg in w.stream_messages(frame):  # type: ignore[attr-defined]
+            out = self._streams.get(topic)
+            if out is None:
+                raise ServiceError("handler", f"world {w.name!r} published {topic}, which its spec does not list")
+            out.publish(msg)
 
     def on_start(self) -> None:
         if self.config.demo_on_start:
@@ -296,12 +330,11 @@ class SimulatorService(Service):
 
     def _demo(self) -> None:
         """The worker's own show: the scripted demonstration, rendered and streamed, like a request would."""
-        req = sim_pb2.RolloutRequest(
-            world=self.config.worlds[0], seed=0, render=True, demonstration=True, episode_id="demo-0",
-            params={"shoulder_inclination_deg": self.config.demo_shoulder_deg, "head_inclination_deg": self.config.demo_head_deg},
-        )
-        if not self.out_depth.wait_matched(60.0):  # give a recorder the chance to subscribe first
-            self.log.info("demonstration: nobody subscribes to %s; running anyway", self.out_depth.key)
+        req = sim_pb2.RolloutRequest(world=self.config.worlds[0], seed=0, render=True, demonstration=True, episode_id="demo-0",
+                                     params=parse_assignments(self.config.demo_params))
+        first = next(iter(self._streams.values()), None)
+        if first is not None and not first.wait_matched(60.0):  # give a recorder the chance to subscribe first
+            self.log.info("demonstration: nobody subscribes to %s; running anyway", first.key)
         try:
             res = self._on_rollout(req, QueryContext(self.key(keys.Topic.ROLLOUT), self))
             self.log.info("demonstration: %d steps, success %s, total reward %.2f, %.1f s wall",
@@ -310,4 +343,5 @@ class SimulatorService(Service):
             self.record_error(exc.code, self.key(keys.Topic.ROLLOUT), str(exc))
 
     def metrics(self) -> dict[str, float]:
-        return {"rollouts": float(self.rollouts), "steps": float(self.steps), "diverged": float(self.diverged)}
+        return {"rollouts": float(self.rollouts), "steps": float(self.steps), "diverged": float(self.diverged),
+                "busy": float(self.busy)}

@@ -5,9 +5,9 @@ from __future__ import annotations
 import sys
 
 from common.runner import service_main
-from services.synth.service import SynthConfig, SynthService
+from services.synth.service import SynthService
 
-main = service_main(SynthService, SynthConfig)
+main = service_main(SynthService)
 
 if __name__ == "__main__":
     sys.exit(main())

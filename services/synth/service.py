@@ -15,17 +15,17 @@ from dataclasses import dataclass
 import numpy as np
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
-from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 
 from common import keys
 from common.bus import Bus
-from common.messages import core_pb2
+from common.messages import convert, core_pb2
 from common.service import Service
 
 WIDTH, HEIGHT = 512, 424
 FX = FY = 365.0  # pixels; Kinect v2 depth camera, about 70.6 x 60 deg field of view
+K = np.array([[FX, 0.0, WIDTH / 2], [0.0, FY, HEIGHT / 2], [0.0, 0.0, 1.0]])
 CAMERA_FRAME = "camera"
 WORLD_FRAME = "world"
 SPHERE_FRAME = "sphere"
@@ -53,10 +53,6 @@ class SynthConfig:
             raise ValueError(f"wall_m: must be > 0.5, got {self.wall_m}")
 
 
-def _stamp(msg, t_ns: int) -> None:
-    msg.timestamp.seconds, msg.timestamp.nanos = divmod(t_ns, 1_000_000_000)
-
-
 def render(t: float, wall_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Depth (H, W) float32 metres, rgb (H, W, 3) uint8, sphere points (N, 3), sphere centre at time ``t`` s."""
     centre = np.array([0.4 * math.cos(t), 0.2 * math.sin(t), 1.2])
@@ -81,10 +77,10 @@ def render(t: float, wall_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray,
 
 class SynthService(Service):
     name = "synth"
+    config_class = SynthConfig
 
     def __init__(self, bus: Bus, config: SynthConfig, *, instance: str = "synth-0", namespace: str = keys.DEFAULT_NAMESPACE, **kw):
-        super().__init__(bus, instance=instance, namespace=namespace, **kw)
-        self.config = config
+        super().__init__(bus, config, instance=instance, namespace=namespace, **kw)
         self.depth = self.output(keys.Topic.CAMERA_DEPTH, RawImage)
         self.rgb = self.output(keys.Topic.CAMERA_RGB, RawImage)
         self.info = self.output(keys.Topic.CAMERA_INFO, CameraCalibration)
@@ -112,26 +108,16 @@ class SynthService(Service):
 
     def publish_frame(self, t: float, t_ns: int) -> None:
         depth, rgb, pts, centre = render(t, self.config.wall_m)
-        d = RawImage(frame_id=CAMERA_FRAME, width=WIDTH, height=HEIGHT, encoding="32FC1", step=WIDTH * 4, data=depth.tobytes())
-        c = RawImage(frame_id=CAMERA_FRAME, width=WIDTH, height=HEIGHT, encoding="rgb8", step=WIDTH * 3, data=rgb.tobytes())
-        info = CameraCalibration(frame_id=CAMERA_FRAME, width=WIDTH, height=HEIGHT, distortion_model="plumb_bob",
-                                 D=[0.0] * 5, K=[FX, 0, WIDTH / 2, 0, FY, HEIGHT / 2, 0, 0, 1],
-                                 P=[FX, 0, WIDTH / 2, 0, 0, FY, HEIGHT / 2, 0, 0, 0, 1, 0],
-                                 R=[1, 0, 0, 0, 1, 0, 0, 0, 1])
-        cloud = PointCloud(frame_id=CAMERA_FRAME, point_stride=12, data=pts.astype(np.float32).tobytes(),
-                           fields=[PackedElementField(name=n, offset=4 * i, type=PackedElementField.FLOAT32) for i, n in enumerate("xyz")])
         tf = FrameTransforms()
         for parent, child, xyz in ((WORLD_FRAME, CAMERA_FRAME, (0.0, 0.0, 1.0)), (CAMERA_FRAME, SPHERE_FRAME, tuple(centre))):
             ft = tf.transforms.add(parent_frame_id=parent, child_frame_id=child)
-            _stamp(ft, t_ns)
+            convert.set_stamp(ft, t_ns)
             ft.translation.x, ft.translation.y, ft.translation.z = xyz
             ft.rotation.w = 1.0
-        for m in (d, c, info, cloud):
-            _stamp(m, t_ns)
-        self.depth.publish(d)
-        self.rgb.publish(c)
-        self.info.publish(info)
-        self.points.publish(cloud)
+        self.depth.publish(convert.image_message(depth, frame_id=CAMERA_FRAME, stamp_ns=t_ns))
+        self.rgb.publish(convert.image_message(rgb, frame_id=CAMERA_FRAME, stamp_ns=t_ns))
+        self.info.publish(convert.calibration(K, WIDTH, HEIGHT, frame_id=CAMERA_FRAME, stamp_ns=t_ns))
+        self.points.publish(convert.point_cloud(pts, frame_id=CAMERA_FRAME, stamp_ns=t_ns))
         self.tf.publish(tf)
         self.frames += 1
 

@@ -77,7 +77,7 @@ def launched(system: Path, cwd: Path):
     """``valet launch SYSTEM`` as a subprocess; SIGINT and wait on exit."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "common.cli", "launch", str(system), "--table", "False", "--grace-s", "30"],
+        [sys.executable, "-m", "deploy.cli", "launch", str(system), "--table", "False", "--grace-s", "30"],
         cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )
     try:

@@ -38,7 +38,7 @@ def test_default_system_records_a_dressing_episode(tmp_path):
         lines += [f"{k} = {_toml_value(v)}" for k, v in entry.get("config", {}).items()]
     system = tmp_path / "default.toml"
     system.write_text("\n".join(lines) + "\n")
-    r = subprocess.run([sys.executable, "-m", "common.cli", "launch", str(system), "--table", "False"], cwd=tmp_path,
+    r = subprocess.run([sys.executable, "-m", "deploy.cli", "launch", str(system), "--table", "False"], cwd=tmp_path,
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "demonstration: 351 steps, success True" in r.stderr

@@ -75,7 +75,7 @@ def test_replay_republishes_a_recording(router, tmp_path):
                           "--subscribe", "synth/**", cwd=tmp_path)
     try:
         wait_alive(session, "logger", "logger-b", proc=rec_b)
-        r = subprocess.run([sys.executable, "-m", "common.cli", "replay", str(recorded), "--rate", "0", "--connect", endpoint],
+        r = subprocess.run([sys.executable, "-m", "deploy.cli", "replay", str(recorded), "--rate", "0", "--connect", endpoint],
                            capture_output=True, text=True, timeout=120)
         assert r.returncode == 0, r.stderr
         deadline = time.monotonic() + 30
@@ -99,7 +99,7 @@ def test_second_host_joins_with_connect(tmp_path):
     with launched(main_sys, tmp_path) as main:
         with open_session(TransportConfig(connect=(f"tcp/127.0.0.1:{port}",))) as s:
             wait_alive(s, "logger", "logger-0", timeout=90, proc=main)
-            second = subprocess.Popen([sys.executable, "-m", "common.cli", "launch", str(worker_sys), "--connect", f"tcp/127.0.0.1:{port}",
+            second = subprocess.Popen([sys.executable, "-m", "deploy.cli", "launch", str(worker_sys), "--connect", f"tcp/127.0.0.1:{port}",
                                        "--table", "False"], cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             try:
                 wait_alive(s, "synth", "synth-remote", timeout=90, proc=second)

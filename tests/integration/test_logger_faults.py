@@ -70,7 +70,7 @@ def test_kill9_loses_at_most_the_last_100ms(router, tmp_path):
     missing = [s for s in must if s not in got]
     assert missing == [], f"{len(missing)} messages older than 100 ms before the kill are missing"
     # the CLI does the same
-    r = subprocess.run([sys.executable, "-m", "common.cli", "mcap", "recover", str(files[0]), str(tmp_path / "cli.mcap")],
+    r = subprocess.run([sys.executable, "-m", "deploy.cli", "mcap", "recover", str(files[0]), str(tmp_path / "cli.mcap")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and f"recovered {stats.messages} messages" in r.stdout
 

@@ -111,7 +111,7 @@ def test_bad_config_on_the_command_line_exits_2_with_one_line(tmp_path):
 
 def test_replay_takes_the_common_transport_flags_and_fails_with_one_line(tmp_path):
     def replay(*args):
-        return subprocess.run([sys.executable, "-m", "common.cli", "replay", *args], capture_output=True, text=True, timeout=60)
+        return subprocess.run([sys.executable, "-m", "deploy.cli", "replay", *args], capture_output=True, text=True, timeout=60)
 
     r = replay(str(tmp_path / "missing.mcap"), "--mode", "client", "--connect", "tcp/127.0.0.1:1", "--namespace", "other")
     assert r.returncode == 1 and r.stderr.strip().splitlines() == [f"valet replay: no such file: {tmp_path / 'missing.mcap'}"]

@@ -97,14 +97,16 @@ def _check(stats: dict) -> None:
     assert stats["stretch"] < STRETCH_BOUND, stats
     assert stats["p99"] < P99_STRETCH_BOUND, stats
     assert stats["pen"] < 0.01, stats  # no vertex inside the body
-    assert dict(out.success_parts) == {"collar": True, "left_sleeve": True, "right_sleeve": True, "dressed": True}
+    assert {k: out.metrics[f"success/{k}"] for k in ("collar", "left_sleeve", "right_sleeve", "dressed")} == {
+        "collar": 1.0, "left_sleeve": 1.0, "right_sleeve": 1.0, "dressed": 1.0}
     assert out.success
     # Via-point rewards were collected at the keyframes and are small (the demonstration is its own reference).
     via = out.reward_terms["via_points"]
     assert np.count_nonzero(via) == len(demonstrator.KEYFRAME_NAMES) - 1 and via.min() > -0.05
     # The topology coordinates tell the story: the sleeves' writhe goes from about 0 to about 1.
-    assert out.topology[0, 6] < 0.3 and out.topology[-1, 6] > 0.9
-    assert out.topology[0, 0] + out.topology[0, 3] < 0.2
+    topo = out.series["topology"]
+    assert topo[0, 6] < 0.3 and topo[-1, 6] > 0.9
+    assert topo[0, 0] + topo[0, 3] < 0.2
 
 
 def test_demonstration_dresses_the_coarse_shirt() -> None:

@@ -14,7 +14,8 @@ from common import keys, messages
 from common.messages import core_pb2
 from services.logger.recorder import McapRecorder, SchemaConflict
 from services.logger.recover import recover
-from services.logger.rerun_view import RerunStreamer, image_array
+from common.messages.convert import image_array
+from services.logger.rerun_view import RerunStreamer
 from services.synth.service import SynthConfig, SynthService
 from common.testing import FakeBus
 
@@ -119,8 +120,8 @@ def test_image_array_rejects_short_buffers():
     with pytest.raises(ValueError, match="needs 64 bytes"):
         image_array(m)
     m.data = np.arange(16, dtype=np.float32).tobytes()
-    arr, kind, meter = image_array(m)
-    assert kind == "depth" and meter == 1.0 and arr[3, 3] == 15.0
+    arr = image_array(m)
+    assert arr.dtype == np.float32 and arr.shape == (4, 4) and arr[3, 3] == 15.0
 
 
 def test_rerun_opens_the_recorded_mcap(tmp_path):

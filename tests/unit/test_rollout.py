@@ -33,7 +33,7 @@ def _short_demo(p: DressingParams, steps: int) -> np.ndarray:
 )
 def test_bad_trajectories_are_refused_before_running(traj, match: str) -> None:
     with pytest.raises(ValueError, match=match):
-        validate_trajectory(traj, 14)
+        validate_trajectory(traj, DressingWorld(DressingParams(cloth=False)))
 
 
 def test_outcome_shapes_without_cloth_and_no_frames_when_not_rendering() -> None:
@@ -45,8 +45,9 @@ def test_outcome_shapes_without_cloth_and_no_frames_when_not_rendering() -> None
     assert isinstance(out, RolloutOutcome)
     assert frames == [] and out.frames == 0
     assert out.steps == 10 and out.sim_time_ns == 200_000_000
-    assert out.rewards.shape == (10,) and out.topology.shape == (10, 12) and out.markers.shape == (10, 17, 3)
-    assert out.joint_positions.shape == (10, 14)
+    assert out.rewards.shape == (10,) and out.series["topology"].shape == (10, 12)
+    assert out.series["joint_pos"].shape == (10, 14) and set(out.series) == {"topology", "joint_pos"}
+    assert np.isnan(out.series["topology"]).all()  # no cloth, no topology
     assert set(out.reward_terms) == {"via_points", "topology", "success", "action_rate"}
     assert out.total_reward == pytest.approx(float(out.rewards.sum()))
     assert not out.success and out.wall_time_s > 0
@@ -64,7 +65,7 @@ def test_frames_at_the_camera_rate() -> None:
     f = frames[-1]
     assert f.rgb.shape == (424, 512, 3) and f.depth.dtype == np.float32 and f.segmentation is None
     assert f.markers.shape == (17, 3) and f.joint_positions.shape == (14,)
-    np.testing.assert_array_equal(f.markers, out.markers[-1])
+    np.testing.assert_array_equal(f.joint_positions, out.series["joint_pos"][-1])
     assert f.camera.K.shape == (3, 3) and f.camera.frame_id == sensors.FRAME_CAMERA_OPTICAL
     assert {(e.parent, e.child) for e in f.tf} >= {(sensors.FRAME_WORLD, c.CAMERA), (sensors.FRAME_WORLD, c.ROBOT)}
     # The default rate is 30 Hz: a frame at the first control step (20 ms) at or after each tick.
@@ -76,7 +77,7 @@ def test_frames_at_the_camera_rate() -> None:
 
 
 def _arrays(out: RolloutOutcome) -> dict[str, np.ndarray]:
-    arrays = {k: getattr(out, k) for k in ("rewards", "topology", "joint_positions", "markers")}
+    arrays = {"rewards": out.rewards, **{f"series/{k}": v for k, v in out.series.items()}}
     arrays.update({f"term/{k}": v for k, v in out.reward_terms.items()})
     return arrays
 
@@ -103,7 +104,7 @@ def test_same_seed_and_request_give_bit_identical_results() -> None:
     # Another seed: the same physics, other sensor noise.
     frames: list = []
     c_out = run_rollout(DressingWorld(p), p, 8, traj, on_frame=frames.append, frame_every_ns=200_000_000)
-    np.testing.assert_array_equal(c_out.topology, a.topology)
+    np.testing.assert_array_equal(c_out.series["topology"], a.series["topology"])
     assert not np.array_equal(frames[1].depth, fa[1].depth)
 
 
@@ -119,9 +120,11 @@ class _FailingWorld:
     def params(self):
         return self.inner.params
 
-    @property
-    def action_size(self) -> int:
-        return self.inner.action_size
+    def spec(self, params=None):
+        return self.inner.spec(params)
+
+    def metrics(self, state):
+        return self.inner.metrics(state)
 
     def reset(self, seed, params=None) -> State:
         return self.inner.reset(seed, params)
@@ -149,4 +152,4 @@ def test_divergence_raises_naming_the_cause_and_the_world_stays_usable() -> None
     assert exc.value.cause in str(exc.value)
     ok = run_rollout(inner, p, 0, traj)
     ref = run_rollout(DressingWorld(p), p, 0, traj)
-    np.testing.assert_array_equal(ok.topology, ref.topology)
+    np.testing.assert_array_equal(ok.series["topology"], ref.series["topology"])

@@ -3,6 +3,7 @@
 import logging
 import math
 import threading
+import time
 
 import pytest
 
@@ -22,6 +23,7 @@ class Echo(Service):
         self.input(keys.stream("src", "src-0", "scalars"), self._on_scalars, core_pb2.Scalars)
         self.release = threading.Event()
         self.release.set()
+        self.entered = threading.Event()
         self.queryable("double", self._double, core_pb2.Scalars)
         self.queryable("inline", self._double, core_pb2.Scalars, workers=0)
 
@@ -30,6 +32,7 @@ class Echo(Service):
         self.out.publish(msg)
 
     def _double(self, req, ctx):
+        self.entered.set()
         self.release.wait(10)
         if "fail" in req.values:
             raise ServiceError("validation", "asked to fail")
@@ -129,10 +132,7 @@ def test_stop_answers_queries_in_flight_and_refuses_new_ones():
     t = threading.Thread(target=lambda: result.setdefault("r", bus.query(key, *messages.encode(core_pb2.Scalars(values={"a": 1.0})), timeout_s=10)))
     t.start()
     stopper = threading.Thread(target=s.stop)
-    for _ in range(100):  # the query is in flight once the pool has it
-        if s._inflight:
-            break
-        threading.Event().wait(0.01)
+    assert s.entered.wait(5)  # the query is in flight: its handler runs (a queued one would be refused)
     stopper.start()
     threading.Event().wait(0.1)
     late = bus.query(key, *messages.encode(core_pb2.Scalars(values={"a": 1.0})), timeout_s=1)
@@ -193,3 +193,95 @@ def test_ping_answers_status_even_while_stopping_and_stop_flushes_after_the_last
     # the flush came after the final status, went to every service's ping queryable, and was answered
     assert order == [("flush", keys.any_ping(), n_status + 1, "stopping")]
     assert s.errors == {} and s.status().queries == 0  # pings are not counted as the service's work
+
+
+class Slow(Service):
+    """Inputs in each mode with a handler that waits on a gate (a stand-in for 50 ms of work)."""
+
+    name = "slow"
+
+    def __init__(self, bus, **kw):
+        super().__init__(bus, None, instance="slow-0", status_period_s=3600)
+        self.gate = threading.Event()
+        self.threads: list[str] = []
+        self.seen: dict[str, list[int]] = {"queue": [], "drop": [], "latest": []}
+        self.input(SRC, self._make("queue"), core_pb2.Scalars, mode="queue", name="q")
+        self.input(keys.stream("src", "src-0", "drop"), self._make("drop"), core_pb2.Scalars, mode="queue",
+                   when_full="drop", max_bytes=30, name="d")
+        self.input(keys.stream("src", "src-0", "latest"), self._make("latest"), core_pb2.Scalars, mode="latest", name="l")
+
+    def _make(self, kind):
+        def handler(msg, sample):
+            self.threads.append(threading.current_thread().name)
+            self.gate.wait(10)
+            if msg.stamp_ns == 13:
+                raise RuntimeError("bug on 13")
+            self.seen[kind].append(msg.stamp_ns)
+        return handler
+
+
+def test_queue_and_latest_inputs_run_off_the_delivery_thread_count_drops_and_drain_on_stop():
+    bus = FakeBus()
+    s = Slow(bus)
+    s.start()
+    payload = lambda i: messages.encode(core_pb2.Scalars(stamp_ns=i, values={"v": 1.0}))  # noqa: E731  ~12 bytes
+    t0 = time.monotonic()
+    for i in range(10, 15):
+        bus.put(SRC, *payload(i))  # returns at once although the handler is blocked
+        bus.put(keys.stream("src", "src-0", "drop"), *payload(i))
+        bus.put(keys.stream("src", "src-0", "latest"), *payload(i))
+    assert time.monotonic() - t0 < 1.0
+    m = s.status().metrics
+    assert m["input/d/dropped"] >= 2  # 30 bytes hold two samples while the handler waits
+    assert m["input/l/skipped"] >= 3  # only the newest waits; the one in the handler is not skipped
+    assert m["input/q/dropped"] == 0 and m["input/q/queued_bytes"] > 0
+    s.gate.set()
+    s.stop()  # drains: every queued sample handled before stop returns
+    assert s.seen["queue"] == [10, 11, 12, 14]  # 13 raised: counted, the next one handled
+    assert 1 <= s.errors["handler"] <= 3 and set(s.errors) == {"handler"}
+    assert s.seen["latest"][-1] == 14 and len(s.seen["latest"]) <= 2
+    after = s.status().metrics
+    assert after["input/d/handled"] + after["input/d/dropped"] == 5 and after["input/q/handled"] == 5
+    assert after["input/l/handled"] + after["input/l/skipped"] == 5
+    assert all(t.startswith("input-") for t in s.threads)
+
+
+def test_a_query_that_waited_past_stop_is_refused_and_a_long_handler_sees_cancelled():
+    bus = FakeBus()
+    seen = {}
+
+    class Long(Service):
+        name = "long"
+
+        def __init__(self, bus):
+            super().__init__(bus, None, instance="long-0", status_period_s=3600)
+            self.started = threading.Event()
+            self.queryable("run", self._run, core_pb2.Scalars, workers=1)
+
+        def _run(self, req, ctx):
+            self.started.set()
+            while True:  # a rollout: one unit of work, then a check
+                time.sleep(0.01)
+                try:
+                    ctx.check()
+                except ServiceError as exc:
+                    seen["code"] = exc.code
+                    raise
+
+    s = Long(bus)
+    s.start()
+    key = keys.queryable("long", "long-0", "run")
+    replies = {}
+    threads = [threading.Thread(target=lambda i=i: replies.setdefault(i, bus.query(key, *messages.encode(core_pb2.Scalars()), timeout_s=10)))
+               for i in range(2)]
+    threads[0].start()
+    assert s.started.wait(5)
+    threads[1].start()  # waits behind the first for the only thread
+    time.sleep(0.05)
+    t0 = time.monotonic()
+    s.stop()
+    for t in threads:
+        t.join(10)
+    assert time.monotonic() - t0 < 2.0
+    codes = sorted(messages.decode(r[0].payload, r[0].encoding, core_pb2.ErrorReply).code for r in replies.values())
+    assert codes == ["shutdown", "shutdown"] and seen["code"] == "shutdown"

@@ -11,7 +11,7 @@ from common.service import ServiceError, call
 from common.testing import FakeBus
 from services.simulator import world as worlds
 from services.simulator.service import SimulatorConfig, SimulatorService, params_from_map
-from services.simulator.world import PhysicsDiverged, State
+from services.simulator.world import ActionSpec, ObservationSpec, PhysicsDiverged, State, WorldSpec
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,12 +31,20 @@ class FakeWorld:
     def __init__(self, params=None):
         self.params = params or FakeParams()
 
-    action_size = 2
+    @classmethod
+    def spec(cls, params=None):
+        p = params or FakeParams()
+        return WorldSpec(name="fake", control_dt_ns=int(round(p.control_dt_s * 1e9)), actions=ActionSpec(size=2, names=("a", "b")),
+                         observations=(ObservationSpec("ctrl", (2,)), ObservationSpec("x", (2,))), series=("x",),
+                         metrics=("x0",), demonstration=True, render_param="render")
+
+    def metrics(self, state):
+        return {"x0": float(state.data[0])}
 
     def reset(self, seed, params=None):
         if params is not None:
             self.params = params
-        return State(np.zeros(2), 0, 0, {"ctrl": np.zeros(2)}, 0.0, {}, False, {"seed": seed, "task_success": False})
+        return State(np.zeros(2), 0, 0, {"ctrl": np.zeros(2), "x": np.zeros(2)}, 0.0, {}, False, {"seed": seed, "task_success": False})
 
     def step(self, state, action):
         a = np.asarray(action, dtype=float)
@@ -44,7 +52,8 @@ class FakeWorld:
             raise PhysicsDiverged("mjWARN_BADQACC", step=state.step + 1, sim_time_ns=(state.step + 1) * 20_000_000)
         x = state.data + self.params.gain * a
         r = -float(np.sum(x**2))
-        return State(x, (state.step + 1) * 20_000_000, state.step + 1, {"ctrl": a}, r, {"cost": r}, False,
+        return State(x, (state.step + 1) * 20_000_000, state.step + 1, {"ctrl": a, "x": x}, r, {"cost": r},
+                     state.step + 1 >= self.params.steps_limit,
                      {**state.info, "task_success": bool(np.all(x > 1))})
 
     def sensor_frame(self, state):
@@ -82,7 +91,8 @@ def test_rollout_returns_rewards_trajectory_and_summary(sim):
     assert res.steps == 2 and res.episode_id == "e1" and res.worker == "sim-0"
     assert list(res.rewards) == [-8.0, -32.0] and res.success
     assert list(res.trajectory.positions) == [1, 1, 1, 1] and res.trajectory.dt_ns == 20_000_000
-    assert res.metrics["reward/cost"] == -40.0
+    assert res.metrics["reward/cost"] == -40.0 and res.metrics["x0"] == 4.0
+    assert list(res.series["x"].shape) == [2] and list(res.series["x"].values) == [2.0, 2.0, 4.0, 4.0]
     ep = sim.bus.published(keys.stream("simulator", "sim-0", keys.Topic.EPISODE))
     assert messages.decode(ep[0].payload, messages.encoding_of(sim_pb2.EpisodeSummary)).episode_id == "e1"
 
@@ -137,7 +147,8 @@ def test_interactive_reset_and_step(sim):
     r = q(keys.Topic.RESET, sim_pb2.ResetRequest(world="fake", seed=1, params={"gain": 0.5}), sim_pb2.StepResult)
     assert r.step == 0
     r = q(keys.Topic.STEP, sim_pb2.StepRequest(action=[2, 2]), sim_pb2.StepResult)
-    assert r.step == 1 and r.reward == -2.0 and list(r.observation) == [2.0, 2.0]
+    assert r.step == 1 and r.reward == -2.0 and list(r.observations["x"].values) == [1.0, 1.0]
+    assert list(r.observations["ctrl"].shape) == [2] and list(r.observations["ctrl"].values) == [2.0, 2.0] and not r.images
     with pytest.raises(ServiceError) as e:
         q(keys.Topic.STEP, sim_pb2.StepRequest(action=[1, 1, 1]), sim_pb2.StepResult)
     assert e.value.code == "validation" and "shape" in str(e.value)
@@ -148,6 +159,9 @@ def test_interactive_reset_and_step(sim):
         q(keys.Topic.STEP, sim_pb2.StepRequest(action=[1, 1]), sim_pb2.StepResult)
     info = q(keys.Topic.INFO, sim_pb2.InfoRequest(), sim_pb2.WorldInfo)
     assert list(info.worlds) == ["fake"] and info.instance == "sim-0"
+    (spec,) = info.specs
+    assert spec.name == "fake" and spec.actions.size == 2 and list(spec.actions.names) == ["a", "b"]
+    assert [o.name for o in spec.observations] == ["ctrl", "x"] and spec.control_dt_ns == 20_000_000 and spec.demonstration
 
 
 def test_params_from_map_nested_fields():

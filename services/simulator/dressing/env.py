@@ -14,6 +14,11 @@ gripper, or with its edges stretched beyond GRASP_SLIP_STRETCH at the end of a c
 is released, as a real gripper would lose it) and "warnings" (MuJoCo warning counters).
 
 Each reward term is one `_reward_<name>` method, weighted by `params.reward_weights.<name>`.
+The episode ends (State.done) at `params.episode_s`, in a rollout as in step-wise use.
+The spec (`spec()`) is what the simulator service knows of this world: 14 continuous joint
+targets, the observations above, the camera/markers/joints/tf/topology streams (streams.py),
+the topology and joint-angle series and the success metrics of a rollout's result, a scripted
+demonstration.
 """
 
 from __future__ import annotations
@@ -21,17 +26,19 @@ from __future__ import annotations
 import collections
 import copy
 import dataclasses
-from collections.abc import Mapping
-from types import MappingProxyType
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import mujoco
 import numpy as np
+from google.protobuf.message import Message
 
+from common import topology
+from services.simulator import mujoco_world as mw
 from services.simulator.dressing import constants as c
-from services.simulator.dressing import demonstrator, scene, sensors, task
-from services.simulator.dressing.params import DressingParams
-from services.simulator.world import PhysicsDiverged, State
+from services.simulator.dressing import demonstrator, robot, scene, sensors, streams, task
+from services.simulator.dressing.params import DressingParams, RewardWeights
+from services.simulator.world import ActionSpec, ObservationSpec, PhysicsDiverged, State, WorldSpec, control_dt_ns
 
 MAX_STRETCH = 4.0
 """cloth edge length / rest length beyond which the cloth is declared diverged"""
@@ -43,11 +50,9 @@ TOPOLOGY_TARGET = np.array([0.6, 0.5, 0.6, 0.3, 0.5, 0.2, 1.0, 0.5, 0.6, 1.0, 0.
 """dressed-state topology coordinates (only writhes and body centers are used, see TOPOLOGY_TERMS)"""
 TOPOLOGY_TERMS = np.array([0, 2, 3, 5, 6, 8, 9, 11])
 """indices of the pose vector the topology reward compares: each topology's writhe and body center"""
-_WARNINGS = tuple(mujoco.mjtWarning(i).name for i in range(int(mujoco.mjtWarning.mjNWARNING)))
-
-
-def _frozen(d: Mapping[str, Any]) -> Mapping[str, Any]:
-    return MappingProxyType(dict(d))
+SUCCESS_PARTS = ("collar", "left_sleeve", "right_sleeve", "dressed")
+"""per-part success (State.info["success"]); a rollout's metrics hold them as success/<part>"""
+_frozen = mw.frozen
 
 
 @dataclasses.dataclass
@@ -182,13 +187,12 @@ class DressingWorld:
         mujoco.mj_forward(m, d)
         for _ in range(int(round(p.settle_s / p.timestep_s))):
             mujoco.mj_step(m, d)
-        cause = _divergence(m, d, np.zeros(len(_WARNINGS), dtype=np.int64))
+        cause = mw.divergence(d, np.zeros(len(mw.WARNINGS), dtype=np.int64))
         if cause:
             raise PhysicsDiverged(cause, step=0, sim_time_ns=0, detail="while settling the cloth at reset")
         d.time = 0.0
         mujoco.mj_forward(m, d)
-        d.warning.number[:] = 0
-        d.warning.lastinfo[:] = 0
+        mw.clear_warnings(d)
         _INITIAL_CACHE[key] = d
         while len(_INITIAL_CACHE) > _INITIAL_CACHE_SIZE:
             _INITIAL_CACHE.popitem(last=False)
@@ -236,9 +240,7 @@ class DressingWorld:
         d = state.data if donate else copy.copy(state.data)
         self._apply_grasp(setup, d, state.info["grasp"])
         d.ctrl[:] = act
-        # d.warning.number is one array view; iterating d.warning builds a wrapper per warning
-        # (73 us a pass against 0.5 us, benchmarks/sample_path.py; three passes a control step)
-        before = d.warning.number.copy()
+        before = mw.warning_counts(d)
         step = state.step + 1
         grasp = dict(state.info["grasp"])
         slipped = list(state.info.get("slipped", ()))
@@ -258,7 +260,7 @@ class DressingWorld:
         # Checked once a control step: warnings are counters and a blow-up leaves non-finite
         # state (or MuJoCo's own reset with a warning), so nothing is missed; per substep it
         # cost about 2% of a step.
-        cause = _divergence(m, d, before)
+        cause = mw.divergence(d, before)
         if cause:
             raise PhysicsDiverged(cause, step=step, sim_time_ns=_ns(step, p))
         stretch = _stretch(m, d)
@@ -270,6 +272,21 @@ class DressingWorld:
         info["grasp"] = grasp
         info["slipped"] = tuple(slipped)
         return self._make_state(d, step=step, action=act, prev_action=np.asarray(state.obs["ctrl"]), info=info)
+
+    @classmethod
+    def spec(cls, params: DressingParams | None = None) -> WorldSpec:
+        """This world as data (the control period follows `params`, default the defaults)."""
+        return _spec(control_dt_ns((params or DressingParams()).control_dt_s))
+
+    def metrics(self, state: State) -> Mapping[str, float]:
+        """Final metrics of an episode ending in `state`: success/<part> (0 or 1) and the cloth's stretch."""
+        m = {f"success/{k}": float(v) for k, v in state.info["success"].items()}
+        m["cloth_stretch"] = float(state.obs["cloth_stretch"])
+        return m
+
+    def stream_messages(self, frame: sensors.SensorFrame) -> Iterable[tuple[str, Message]]:
+        """The messages of one sensor frame (camera, markers, joints, tf, topology), by topic."""
+        return streams.messages(frame)
 
     def demonstration(self, params: DressingParams | None = None) -> np.ndarray:
         """The scripted demonstration (T, 14) for `params` (default: the current ones); row 0 is the start pose."""
@@ -352,16 +369,12 @@ class DressingWorld:
         info = dict(info)
         info["success"] = _frozen(done_parts)
         info["task_success"] = bool(done_parts["dressed"])
-        info["warnings"] = _frozen(dict(zip(_WARNINGS, d.warning.number.tolist())))
-        terms: dict[str, float] = {}
-        reward = 0.0
-        if not first:
-            ctx = _RewardContext(step=step, obs=obs, prev_action=np.asarray(prev_action), success=done_parts)
-            for f in dataclasses.fields(p.reward_weights):
-                terms[f.name] = float(getattr(self, f"_reward_{f.name}")(ctx))
-                reward += getattr(p.reward_weights, f.name) * terms[f.name]
+        info["warnings"] = mw.warnings_dict(d)
+        if first:
+            reward, terms = 0.0, mw.zero_rewards(p.reward_weights)
         else:
-            terms = {f.name: 0.0 for f in dataclasses.fields(p.reward_weights)}
+            ctx = _RewardContext(step=step, obs=obs, prev_action=np.asarray(prev_action), success=done_parts)
+            reward, terms = mw.weighted_rewards(self, p.reward_weights, ctx)
         return State(
             data=d,
             sim_time_ns=_ns(step, p),
@@ -416,13 +429,29 @@ def _stretch(m: mujoco.MjModel, d: mujoco.MjData) -> float:
     return float(np.max(d.flexedge_length / np.maximum(m.flexedge_length0, 1e-9)))
 
 
-def _divergence(m: mujoco.MjModel, d: mujoco.MjData, before: np.ndarray) -> str:
-    """Why the simulation is diverged, or "" when it is fine."""
-    grew = np.flatnonzero(d.warning.number > before)
-    if len(grew):
-        return _WARNINGS[grew[0]]
-    for field in ("qpos", "qvel", "qacc"):
-        arr = getattr(d, field)
-        if not np.isfinite(arr).all():
-            return f"non-finite {field}"
-    return ""
+mw.check_reward_terms(DressingWorld, RewardWeights)
+
+_OBS_SHAPES = {
+    "joint_pos": (14,), "joint_vel": (14,), "ctrl": (14,), "gripper_pos": (2, 3), "markers": (17, 3),
+    "topology": (12,), "cloth_stretch": (),
+}
+
+
+def _spec(dt_ns: int) -> WorldSpec:
+    names = {"joint_pos": c.JOINT_NAMES, "joint_vel": c.JOINT_NAMES, "ctrl": c.JOINT_NAMES, "topology": topology.POSE_NAMES}
+    return WorldSpec(
+        name="dressing",
+        control_dt_ns=dt_ns,
+        actions=ActionSpec(
+            size=len(c.JOINT_NAMES),
+            names=tuple(c.JOINT_NAMES),
+            low=tuple(float(robot.JOINT_RANGE[n.split("_", 1)[1]][0]) for n in c.JOINT_NAMES),
+            high=tuple(float(robot.JOINT_RANGE[n.split("_", 1)[1]][1]) for n in c.JOINT_NAMES),
+        ),
+        observations=tuple(ObservationSpec(k, v, names=tuple(names.get(k, ()))) for k, v in _OBS_SHAPES.items()),
+        streams=streams.STREAMS,
+        series=("topology", "joint_pos"),
+        metrics=tuple(f"success/{k}" for k in SUCCESS_PARTS) + ("cloth_stretch",),
+        demonstration=True,
+        render_param="render",
+    )

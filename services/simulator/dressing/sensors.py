@@ -1,6 +1,6 @@
 """Sensors: physics data in -> a SensorFrame (Kinect-v2-like RGB-D, segmentation, mocap markers, joints, tf) out.
 
-The camera renders with MuJoCo's EGL backend (this module sets MUJOCO_GL=egl before mujoco
+The camera renders with MuJoCo's EGL backend (the simulator package chooses it before mujoco
 is imported, unless the process already chose a backend). One `mujoco.Renderer` per model is
 created on first use and reused for every frame (a new renderer per frame is ~10x slower).
 Depth is in metres along the optical axis; pixels outside the Kinect v2 range, background and
@@ -10,20 +10,16 @@ pure function of (physics data, stamp, generator state).
 
 from __future__ import annotations
 
-import os
+import collections
+import dataclasses
+import math
 
-os.environ.setdefault("MUJOCO_GL", "egl")
+import mujoco
+import numpy as np
 
-import collections  # noqa: E402
-import dataclasses  # noqa: E402
-import math  # noqa: E402
-
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-
-from common import transforms  # noqa: E402
-from services.simulator.dressing import constants as c  # noqa: E402
-from services.simulator.dressing import task  # noqa: E402
+from common import transforms
+from services.simulator.dressing import constants as c
+from services.simulator.dressing import task
 
 FRAME_WORLD = "world"
 FRAME_CAMERA_OPTICAL = f"{c.CAMERA}_optical"

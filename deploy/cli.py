@@ -1,7 +1,8 @@
-"""``valet <command>``: one entry point for every service and tool.
+"""``valet <command>``: one entry point for every service and tool (the registry is deploy/graph.toml).
 
     valet launch [SYSTEM.toml]          run a system (router, services, supervision)
     valet <service> [flags]             run one service process (logger, synth, simulator, ...)
+    valet rollout --world W ...         run rollouts over every live simulator worker
     valet replay FILE.mcap [--rate X]   publish a recording back onto Zenoh
     valet mcap recover BROKEN FIXED     rebuild a finished MCAP from a truncated one
     valet messages generate|check       compile the .proto files / check the committed modules
@@ -9,14 +10,14 @@
 
 from __future__ import annotations
 
-import importlib
 import sys
 
-SERVICES = ("logger", "synth", "simulator")
+from deploy import graph
 
 
 def _usage() -> int:
     print(__doc__.strip(), file=sys.stderr)
+    print(f"\nservices: {', '.join(sorted(graph.services()))}", file=sys.stderr)
     return 2
 
 
@@ -25,20 +26,13 @@ def main(argv: list[str] | None = None) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         return _usage() if not argv else (print(__doc__.strip()) or 0)
     cmd, rest = argv[0], argv[1:]
-    if cmd == "launch":
-        from deploy.launch import main as launch
+    services, commands = graph.services(), graph.commands()
+    if cmd in services:
+        from common.runner import service_main
 
-        return launch(rest)
-    if cmd in SERVICES:
-        return importlib.import_module(f"services.{cmd}.__main__").main(rest)
-    if cmd in ("replay", "mcap"):
-        from services.logger.tools import main as tools
-
-        return tools([cmd, *rest])
-    if cmd == "messages":
-        from common.messages.generate import main as gen
-
-        return gen(rest)
+        return service_main(graph.service_class(cmd))(rest)
+    if cmd in commands:
+        return graph.load(commands[cmd]["entry"])(rest)
     print(f"valet: unknown command {cmd!r}", file=sys.stderr)
     return _usage()
 

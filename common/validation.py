@@ -1,0 +1,62 @@
+"""Validation of decoded messages: a protobuf message in, ValidationError naming the first NaN/inf field out."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from google.protobuf.descriptor import FieldDescriptor
+from google.protobuf.message import Message
+
+from common.errors import ValidationError
+
+_FLOATS = (FieldDescriptor.TYPE_DOUBLE, FieldDescriptor.TYPE_FLOAT)
+_HAS_FLOATS: dict[str, bool] = {}
+_HAS_FLOATS_BY_CLASS: dict[type, bool] = {}
+
+
+def _has_floats(desc, seen: frozenset = frozenset()) -> bool:
+    """Whether a message type can hold a float anywhere (cached: most sensor messages cannot)."""
+    cached = _HAS_FLOATS.get(desc.full_name)
+    if cached is not None:
+        return cached
+    if desc.full_name in seen:
+        return False
+    result = any(
+        f.type in _FLOATS or (f.type == FieldDescriptor.TYPE_MESSAGE and _has_floats(f.message_type, seen | {desc.full_name}))
+        for f in desc.fields
+    )
+    _HAS_FLOATS[desc.full_name] = result
+    return result
+
+
+def check_finite(msg: Message, *, path: str = "") -> None:
+    """Raise :class:`ValidationError` if any float/double field of ``msg`` (recursively) is NaN or inf."""
+    has = _HAS_FLOATS_BY_CLASS.get(type(msg))
+    if has is None:
+        has = _HAS_FLOATS_BY_CLASS[type(msg)] = _has_floats(msg.DESCRIPTOR)
+    if not has:
+        return
+    for fd, value in msg.ListFields():
+        name = f"{path}{fd.name}"
+        if fd.type in _FLOATS:
+            if fd.is_repeated:
+                if len(value) and not np.isfinite(np.asarray(value, dtype=np.float64)).all():
+                    raise ValidationError(f"{name} holds a non-finite value")
+            elif not math.isfinite(value):
+                raise ValidationError(f"{name} is {value}")
+        elif fd.type == FieldDescriptor.TYPE_MESSAGE:
+            if fd.message_type.GetOptions().map_entry:
+                vd = fd.message_type.fields_by_name["value"]
+                if vd.type in _FLOATS:
+                    bad = [k for k, v in value.items() if not math.isfinite(v)]
+                    if bad:
+                        raise ValidationError(f"{name}[{bad[0]!r}] is {value[bad[0]]}")
+                elif vd.type == FieldDescriptor.TYPE_MESSAGE:
+                    for k, v in value.items():
+                        check_finite(v, path=f"{name}[{k!r}].")
+            elif fd.is_repeated:
+                for i, v in enumerate(value):
+                    check_finite(v, path=f"{name}[{i}].")
+            else:
+                check_finite(value, path=f"{name}.")
