@@ -1,16 +1,19 @@
 """Simulator benchmark: physics through the worker against raw ``mujoco.mj_step`` on the same model, in one run.
 
-    python benchmarks/simulator.py [--steps 100] [--rollouts 6] [--rounds 6]
+    python benchmarks/simulator.py [--steps 100] [--rounds 6]
 
 1. Steps/s of the dressing world's physics (cloth on): raw ``mj_step`` loop on the world's model,
    the in-process rollout (``run_rollout``: world.step with divergence checks, rewards, topology),
    and the same rollout through a worker process over Zenoh (query round trip), in rounds that
-   rotate their order; each is compared with raw by the median of per-round ratios (goal: the
-   worker within 5% of raw). The machine's speed drifts by more than that between runs, so the
-   overheads are also measured inside one rollout, where drift cancels: the world's (time outside
-   mj_step over time inside it) and the service's (query round trip over the worker's own time).
-2. Rollouts/s with 1 and 2 worker processes on this machine (goal: >= 1.8x with 2 on 2 cores).
-3. Render rate of the Kinect camera (512x424): depth, RGB, RGB + depth + segmentation.
+   rotate their order; times are medians of the rounds and each is compared with raw by the
+   median of per-round ratios (goal: the worker within 5% of raw). The machine's speed drifts by
+   more than that between runs, so the overheads are also measured inside each round's
+   rollouts, where drift cancels: the world's (time outside mj_step over time inside it, in a
+   rollout of its own) and the service's (query round trip over the worker's own time); their
+   product is formed within each round and reported as the median over rounds with its range.
+2. Render rate of the Kinect camera (512x424): depth, RGB, RGB + depth + segmentation.
+
+Rollouts/s with 1 and 2 workers, through the WorkerPool in rotated rounds, are in benchmarks/rollouts.py.
 """
 
 from __future__ import annotations
@@ -22,14 +25,13 @@ import statistics
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # as the launcher gives every service: no BLAS thread fights
 
+import services.simulator  # noqa: E402,F401  (chooses MuJoCo's offscreen backend before mujoco loads)
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import zenoh  # noqa: E402
@@ -65,11 +67,11 @@ def _timed_query(router, instance: str, req) -> float:
     return (time.perf_counter() - t0) / result.wall_time_s - 1
 
 
-def outside_physics_share(w, params, traj, repeats: int) -> float:
-    """Time an in-process rollout spends outside ``mj_step``, as a share of the time inside it.
+def outside_physics_share(w, params, traj) -> float:
+    """Time one in-process rollout spends outside ``mj_step``, as a share of the time inside it.
 
     Both are measured within the same rollout, step by step, so the machine's drifting speed
-    (10-30% between runs here, more than the overhead) cancels out; the smallest of ``repeats``.
+    (10-30% between runs here, more than the overhead) cancels out.
     """
     real = mujoco.mj_step
     inside = [0.0]
@@ -79,17 +81,13 @@ def outside_physics_share(w, params, traj, repeats: int) -> float:
         real(m, d)
         inside[0] += time.perf_counter() - t
 
-    shares = []
     mujoco.mj_step = timed
     try:
-        for _ in range(repeats):
-            inside[0] = 0.0
-            t0 = time.perf_counter()
-            run_rollout(w, params, 0, traj)
-            shares.append((time.perf_counter() - t0 - inside[0]) / inside[0])
+        t0 = time.perf_counter()
+        run_rollout(w, params, 0, traj)
+        return (time.perf_counter() - t0 - inside[0]) / inside[0]
     finally:
         mujoco.mj_step = real
-    return min(shares)
 
 
 def wait_workers(session, n: int, timeout: float = 120.0) -> list[str]:
@@ -115,8 +113,7 @@ def rollout_query(session, instance: str, req: sim_pb2.RolloutRequest) -> sim_pb
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=100, help="control steps per rollout (20 ms each)")
-    ap.add_argument("--rollouts", type=int, default=6, help="rollouts for the 1- vs 2-worker comparison")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=3, help="repeats of each render measurement (best kept)")
     ap.add_argument("--rounds", type=int, default=6, help="interleaved rounds of raw / in-process / worker")
     args = ap.parse_args()
 
@@ -138,7 +135,7 @@ def main() -> None:
                 mujoco.mj_step(m, d)
 
 
-    # 1c / 2. through worker processes (started first, so that 1a-1c interleave: the machine's
+    # 1c. through a worker process (started first, so that 1a-1c interleave: the machine's
     # speed drifts by more than the differences measured here)
     port = free_port()
     endpoint = loopback(port)
@@ -146,15 +143,15 @@ def main() -> None:
     procs = []
     try:
         env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-        for i in range(2):
+        for i in range(1):
             procs.append(subprocess.Popen([sys.executable, "-m", "services.simulator", "--connect", endpoint, "--instance", f"sim-{i}",
                                            "--log-level", "warning"], env=env))
-        workers = wait_workers(router, 2)
+        workers = wait_workers(router, 1)
         req = sim_pb2.RolloutRequest(world="dressing", seed=0, trajectory=sim_pb2.Trajectory(dof=14, positions=traj.ravel().tolist()))
         rollout_query(router, workers[0], req)  # warm-up: builds the world in the worker
-        rollout_query(router, workers[1], req)
         runs: dict[str, list[float]] = {"raw": [], "inproc": [], "service": []}
         service_shares: list[float] = []
+        world_shares: list[float] = []
         # Rounds rotate the order of the three (the machine's speed drifts between runs by more
         # than the differences measured): each ratio below is the median over rounds of a
         # ratio formed within one round.
@@ -169,21 +166,10 @@ def main() -> None:
                 t0 = time.perf_counter()
                 measure[name]()
                 runs[name].append(time.perf_counter() - t0)
-        t_raw, t_inproc, t_service = (min(runs[k]) for k in ("raw", "inproc", "service"))
+            world_shares.append(outside_physics_share(w, params, traj))  # in the same round as its service share
+        t_raw, t_inproc, t_service = (statistics.median(runs[k]) for k in ("raw", "inproc", "service"))
         ratio_in = [b / a for a, b in zip(runs["raw"], runs["inproc"])]
         ratio_sv = [b / a for a, b in zip(runs["raw"], runs["service"])]
-        share = outside_physics_share(w, params, traj, args.repeats)
-
-        reqs = [sim_pb2.RolloutRequest(world="dressing", seed=i, trajectory=sim_pb2.Trajectory(
-            dof=14, positions=trajectory(start, args.steps, i).ravel().tolist())) for i in range(args.rollouts)]
-        t0 = time.perf_counter()
-        for r in reqs:
-            rollout_query(router, workers[0], r)
-        t_one = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        with ThreadPoolExecutor(2) as pool:
-            list(pool.map(lambda ir: rollout_query(router, workers[ir[0] % 2], ir[1]), enumerate(reqs)))
-        t_two = time.perf_counter() - t0
     finally:
         for p in procs:
             p.terminate()
@@ -223,7 +209,8 @@ def main() -> None:
 
     sim_s = args.steps * params.control_dt_s
     print(f"\ndressing world, cloth on ({w.model.nflexvert} vertices), {args.steps} control steps x {substeps} substeps "
-          f"= {sim_s:.1f} s simulated; times: best of {args.rounds} rounds; against raw: median of the rounds' ratios")
+          f"= {sim_s:.1f} s simulated; {args.rounds} rounds in rotating order; times: median of the rounds; "
+          f"against raw: median of the rounds' ratios")
     print("\n| measurement | time | physics steps/s | real-time factor | against |\n|---|---|---|---|---|")
     def spread(xs):
         return f"{100 * (statistics.median(xs) - 1):+.1f}% (rounds: {100 * (min(xs) - 1):+.1f} to {100 * (max(xs) - 1):+.1f}%)"
@@ -233,14 +220,16 @@ def main() -> None:
           f"{sim_s / t_inproc:.2f}x | {spread(ratio_in)} vs raw |")
     print(f"| rollout through a worker (Zenoh query) | {t_service:.2f} s | {n_phys / t_service:,.0f} | "
           f"{sim_s / t_service:.2f}x | {spread(ratio_sv)} vs raw (goal <= 5%) |")
-    service_share = min(service_shares)
-    print("\nOverheads measured within one rollout (immune to the machine's drift):\n\n| overhead | share |\n|---|---|")
-    print(f"| world: time outside mj_step (checks, rewards, topology, reset) / time inside | {100 * share:.1f}% (smallest of {args.repeats}) |")
-    print(f"| service: query round trip / the worker's own rollout time - 1 | {100 * service_share:.1f}% (smallest of {args.rounds}) |")
-    print(f"| worker against raw mj_step, both together | {100 * ((1 + share) * (1 + service_share) - 1):.1f}% (goal <= 5%) |")
-    print(f"\n| workers | {args.rollouts} rollouts | rollouts/s | speed-up |\n|---|---|---|---|")
-    print(f"| 1 | {t_one:.2f} s | {args.rollouts / t_one:.3f} | 1.00x |")
-    print(f"| 2 | {t_two:.2f} s | {args.rollouts / t_two:.3f} | {t_one / t_two:.2f}x (goal >= 1.8x) |")
+    both = [(1 + a) * (1 + b) - 1 for a, b in zip(world_shares, service_shares)]
+
+    def pct(xs):
+        return f"{100 * statistics.median(xs):.1f}% (rounds {100 * min(xs):.1f} to {100 * max(xs):.1f}%)"
+
+    print("\nOverheads measured within each round's rollouts (immune to the machine's drift); medians of the rounds:\n")
+    print("| overhead | share |\n|---|---|")
+    print(f"| world: time outside mj_step (checks, rewards, topology, reset) / time inside | {pct(world_shares)} |")
+    print(f"| service: query round trip / the worker's own rollout time - 1 | {pct(service_shares)} |")
+    print(f"| worker against raw mj_step, both together (formed within each round) | {pct(both)} (goal <= 5%) |")
     print(f"\n| render 512x424 | frames/s |\n|---|---|\n| depth | {fps_depth:.0f} |\n| RGB | {fps_rgb:.0f} |\n"
           f"| RGB + depth + segmentation (sensor model) | {fps_full:.1f} sets/s |")
 

@@ -202,10 +202,10 @@ class ZenohBus:
         )
 
     def subscribe(self, key_expr: str, callback: Callable[[RawSample], None]) -> object:
-        return self.session.declare_subscriber(key_expr, lambda s: callback(_ZenohSample(s)))
+        return self.session.declare_subscriber(key_expr, _direct(lambda s: callback(_ZenohSample(s))))
 
     def queryable(self, key_expr: str, callback: Callable[[RawQuery], None]) -> object:
-        return self.session.declare_queryable(key_expr, lambda q: callback(_ZenohQuery(q)))
+        return self.session.declare_queryable(key_expr, _direct(lambda q: callback(_ZenohQuery(q))))
 
     def token(self, key: str) -> object:
         return self.session.liveliness().declare_token(key)
@@ -246,6 +246,21 @@ class ZenohBus:
     def close(self) -> None:
         if self.owns_session:
             self.session.close()
+
+
+def _direct(fn: Callable) -> zenoh.handlers.Callback:
+    """A callback Zenoh runs on the thread that delivers the sample or query (``indirect=False``).
+
+    zenoh-python's default hands each callback to a Python thread of its own through an unbounded
+    channel. Then nothing the service does reaches the link: a full ``queue`` input cannot
+    back-pressure BLOCK publishers (the backlog grows in that channel instead), samples still in the
+    channel are delivered after the subscriber is undeclared (a back-pressured logger hung at
+    SIGTERM on one: tests/integration/test_operations.py), and a ``ping`` answered on the
+    queryable's own thread is no barrier for the samples before it (``common.transport.flush``).
+    Run directly, all three hold; the service base keeps heavy handlers off this thread with its
+    ``queue`` and ``latest`` inputs, and its queryables hand long handlers to a pool.
+    """
+    return zenoh.handlers.Callback(fn, indirect=False)
 
 
 def _raw_reply(r: zenoh.Reply) -> RawReply:

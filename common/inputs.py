@@ -1,13 +1,15 @@
 """How a decoded input sample reaches its handler: on Zenoh's delivery thread, or on a thread of the service.
 
 ``inline``: the handler runs on the thread that delivered the sample (microsecond handlers: a
-counter, a forward). ``queue``: samples wait in a queue bounded in bytes and one thread of the
-service runs the handler on each, in order; a full queue blocks the delivery thread (back-pressure
-onto BLOCK publishers, nothing lost: the logger) or drops the sample (counted). ``latest``: only the
-newest sample waits; one that is replaced before the handler took it is skipped (counted), so a
-30 Hz perception that falls behind works on the freshest frame. Either way the delivery thread is
-free again at once, so a 50 ms handler does not stall the link, the pings that ``flush`` relies on,
-or the other inputs.
+counter, a forward). That thread serves the whole link (``common.bus`` runs callbacks directly):
+while a handler holds it, the pings that ``flush`` relies on, the other inputs and, through BLOCK
+congestion control, the publishers wait (tests/integration/test_service_threads.py measures it).
+``queue``: samples wait in a queue bounded in bytes and one thread of the service runs the handler
+on each, in order; a full queue blocks the delivery thread (back-pressure onto BLOCK publishers,
+nothing lost: the logger) or drops the sample (counted). ``latest``: only the newest sample waits;
+one replaced before the handler took it is skipped (counted), so a 30 Hz perception that falls
+behind works on the freshest frame. Either way the delivery thread is free again at once.
+Decoding and validation stay on the delivery thread, so a bad sample is counted at once.
 """
 
 from __future__ import annotations

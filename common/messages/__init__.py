@@ -98,14 +98,13 @@ def decode(payload: bytes, encoding: str, expected: type[Message] | None = None)
     return msg
 
 
-@lru_cache(maxsize=None)
-def file_descriptor_set(name: str) -> bytes:
-    """Serialized ``FileDescriptorSet`` of a message and its dependencies (the MCAP schema data)."""
-    cls = REGISTRY[name]
+def descriptor_set(names: "list[str] | tuple[str, ...]") -> bytes:
+    """Serialized ``FileDescriptorSet`` of the files defining the messages ``names`` (full names) and of their
+    dependencies, dependencies first, as MCAP readers and protoc's ``--descriptor_set_in`` expect."""
     fds = descriptor_pb2.FileDescriptorSet()
     seen: set[str] = set()
 
-    def add(fd) -> None:  # dependencies first, as MCAP readers expect
+    def add(fd) -> None:
         if fd.name in seen:
             return
         seen.add(fd.name)
@@ -113,14 +112,22 @@ def file_descriptor_set(name: str) -> bytes:
             add(dep)
         fd.CopyToProto(fds.file.add())
 
-    add(cls.DESCRIPTOR.file)
+    for name in names:
+        add(REGISTRY[name].DESCRIPTOR.file)
     return fds.SerializeToString()
+
+
+@lru_cache(maxsize=None)
+def file_descriptor_set(name: str) -> bytes:
+    """Serialized ``FileDescriptorSet`` of a message and its dependencies (the MCAP schema data)."""
+    return descriptor_set((name,))
 
 
 __all__ = [
     "REGISTRY",
     "DecodeError",
     "decode",
+    "descriptor_set",
     "encode",
     "encoding_of",
     "file_descriptor_set",

@@ -27,25 +27,10 @@ _FOXGLOVE_IMPORT = re.compile(r"^from foxglove import (\w+_pb2)", re.M)
 
 def _foxglove_descriptors(path: Path) -> None:
     """Write a FileDescriptorSet of every Foxglove schema our .proto files import."""
-    from google.protobuf import descriptor_pb2
-
-    from common.messages import REGISTRY
+    from common.messages import descriptor_set
 
     wanted = {m for p in protos() for m in re.findall(r'^import "foxglove/(\w+)\.proto";', p.read_text(), re.M)}
-    fds = descriptor_pb2.FileDescriptorSet()
-    seen: set[str] = set()
-
-    def add(fd) -> None:
-        if fd.name in seen:
-            return
-        seen.add(fd.name)
-        for dep in fd.dependencies:
-            add(dep)
-        fd.CopyToProto(fds.file.add())
-
-    for name in sorted(wanted):
-        add(REGISTRY[f"foxglove.{name}"].DESCRIPTOR.file)
-    path.write_bytes(fds.SerializeToString())
+    path.write_bytes(descriptor_set([f"foxglove.{name}" for name in sorted(wanted)]))
 
 
 def generate(out_dir: Path) -> list[Path]:

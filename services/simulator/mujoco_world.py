@@ -3,17 +3,31 @@
 A world's reward is a weights dataclass (one float field per term) and one ``_reward_<term>(ctx)``
 method per field (MuJoCo Playground's shape): :func:`check_reward_terms` holds the two against
 each other when the world class is defined, and :func:`weighted_rewards` evaluates them.
+
+MuJoCo's own warnings (``mju_warning``: "Nan, Inf or huge value in QVEL ...") go to Python logging
+instead of MuJoCo's default handler, which appends them to ``MUJOCO_LOG.TXT`` in the working
+directory of whatever process runs the world; the counters in ``MjData.warning`` are unchanged.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any
 
 import mujoco
 import numpy as np
+
+log = logging.getLogger("valet.mujoco")
+
+
+def _log_warning(message: str) -> None:
+    log.info("mujoco: %s", message.strip())
+
+
+mujoco.set_mju_user_warning(_log_warning)
 
 WARNINGS = tuple(mujoco.mjtWarning(i).name for i in range(int(mujoco.mjtWarning.mjNWARNING)))
 """MuJoCo's warning names, in the order of ``MjData.warning``"""

@@ -1,9 +1,9 @@
 """Heavy work off the Zenoh thread, and stopping in the middle of long work (real processes on loopback).
 
 1. A service whose input handler takes 50 ms a sample, fed at 100 Hz: with a ``latest`` input its ping, its status
-   and its other input are not delayed, and it works on frames at most about one handler period old. Run ``inline``
-   (zenoh-python calls each subscription's callback on a thread of its own, through an unbounded channel), the
-   ping is not delayed either, but the handler falls further behind with every frame: the test's contrast.
+   and its other input are not delayed, and it works on frames at most about one handler period old. Run
+   ``inline``, the same handler holds the delivery thread and delays the ping and the other input by far more
+   than a handler period (the test's contrast).
 2. SIGTERM during a 30 s rollout: the caller gets an error reply (``shutdown``) at once, so does a rollout queued
    behind it, and the worker exits 0 within the launcher's grace.
 """
@@ -27,11 +27,12 @@ from common.service import ServiceError
 from tests.integration.conftest import REPO, publisher, spawn_service, stop_process, wait_alive, wait_until
 
 
-def _ping_ms(session, instance) -> float:
+def _ping_ms(session, instance, timeout_s: float = 2.0) -> float:
+    """Round trip of a ping, milliseconds (the timeout's length when it got no answer in time)."""
     t0 = time.perf_counter()
-    replies = list(session.get(keys.queryable("slow", instance, keys.Topic.PING), timeout=5.0))
-    assert replies and replies[0].ok is not None
-    return (time.perf_counter() - t0) * 1e3
+    replies = list(session.get(keys.queryable("slow", instance, keys.Topic.PING), timeout=timeout_s))
+    ok = any(r.ok is not None for r in replies)
+    return (time.perf_counter() - t0) * 1e3 if ok else timeout_s * 1e3
 
 
 def _run(router, tmp_path, mode: str, seconds: float = 3.0) -> dict:
@@ -72,7 +73,8 @@ def _run(router, tmp_path, mode: str, seconds: float = 3.0) -> dict:
             time.sleep(0.05)
         feeder.join()
         t_end = time.monotonic()
-        wait_until(lambda: _metrics(session, inst)["ticks"] >= sent["ticks"], 30, "every tick")
+        if mode != "inline":  # inline, the stalled link dropped ticks (their publisher drops when congested)
+            wait_until(lambda: _metrics(session, inst)["ticks"] >= sent["ticks"], 30, "every tick")
         m = _metrics(session, inst)
         in_run = [t for t in statuses if t_start <= t <= t_end]
         gaps = np.diff([t_start, *in_run, t_end])
@@ -86,9 +88,13 @@ def _run(router, tmp_path, mode: str, seconds: float = 3.0) -> dict:
 
 
 def _metrics(session, inst) -> dict:
-    (r,) = [x for x in session.get(keys.queryable("slow", inst, keys.Topic.PING), timeout=10.0) if x.ok is not None]
-    st = messages.decode(r.ok.payload.to_bytes(), str(r.ok.encoding), core_pb2.Status)
-    return dict(st.metrics)
+    """The service's status metrics, from its ping (inline, it answers once the backlog of frames is through)."""
+
+    def ask():
+        ok = [x for x in session.get(keys.queryable("slow", inst, keys.Topic.PING), timeout=5.0) if x.ok is not None]
+        return ok and dict(messages.decode(ok[0].ok.payload.to_bytes(), str(ok[0].ok.encoding), core_pb2.Status).metrics)
+
+    return wait_until(ask, 60, f"a ping answer from {inst}")
 
 
 def test_a_50ms_handler_on_a_100hz_stream_does_not_delay_ping_status_or_other_inputs(router, tmp_path):
@@ -100,8 +106,9 @@ def test_a_50ms_handler_on_a_100hz_stream_does_not_delay_ping_status_or_other_in
     assert latest["frames_handled"] >= 20 and latest["input/frames/skipped"] >= 100, latest
     assert latest["frame_age_max_ms"] < 150.0, latest  # it works on the newest frame: at most a handler period old
     inline = _run(router, tmp_path, "inline")
-    # The contrast: inline, every frame waits its turn and the backlog grows (50 ms of work per 10 ms of stream).
-    assert inline["frame_age_max_ms"] > 1000.0 and inline["frame_age_max_ms"] > 10 * latest["frame_age_max_ms"], (inline, latest)
+    # The contrast: inline, the handler holds the thread that delivers everything on the link.
+    assert inline["ping_p95_ms"] > 40.0 and inline["ping_p95_ms"] > 3 * latest["ping_p95_ms"], (inline, latest)
+    assert inline["tick_delay_p95_ms"] > 40.0 or inline["ticks"] < 0.9 * inline["sent_ticks"], inline
 
 
 def _ping_status(session, instance) -> core_pb2.Status:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import concurrent.futures
+import multiprocessing
+
 import mujoco
 import numpy as np
 import pytest
@@ -68,8 +71,8 @@ def test_demonstration_keeps_the_robot_clear_of_the_mannequin(head: float, shoul
     assert closest > 0.02
 
 
-def _episode(p: DressingParams) -> tuple[DressingWorld, dict]:
-    """Run the demonstration in `p` and collect stability statistics every 5 steps."""
+def _episode(p: DressingParams) -> dict:
+    """Run the demonstration in `p`; stability statistics every 5 steps and the outcome, as plain data (picklable)."""
     w = DressingWorld(p)
     stats = {"stretch": 0.0, "p99": 0.0, "pen": 0.0, "finite": True, "slipped": ()}
 
@@ -85,48 +88,57 @@ def _episode(p: DressingParams) -> tuple[DressingWorld, dict]:
         stats["finite"] &= bool(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())
 
     out = run_rollout(w, p, 0, w.demonstration(p), on_step=watch)
-    assert out.steps == 351 and out.sim_time_ns == 7_020_000_000
-    stats["outcome"] = out
-    return w, stats
+    stats.update(steps=out.steps, sim_time_ns=out.sim_time_ns, success=out.success, metrics=dict(out.metrics),
+                 via=np.asarray(out.reward_terms["via_points"]), topology=np.asarray(out.series["topology"]))
+    return stats
 
 
 def _check(stats: dict) -> None:
-    out = stats["outcome"]
+    assert stats["steps"] == 351 and stats["sim_time_ns"] == 7_020_000_000
     assert stats["finite"]
     assert stats["slipped"] == ()  # the grippers never lose the shirt
     assert stats["stretch"] < STRETCH_BOUND, stats
     assert stats["p99"] < P99_STRETCH_BOUND, stats
     assert stats["pen"] < 0.01, stats  # no vertex inside the body
-    assert {k: out.metrics[f"success/{k}"] for k in ("collar", "left_sleeve", "right_sleeve", "dressed")} == {
+    assert {k: stats["metrics"][f"success/{k}"] for k in ("collar", "left_sleeve", "right_sleeve", "dressed")} == {
         "collar": 1.0, "left_sleeve": 1.0, "right_sleeve": 1.0, "dressed": 1.0}
-    assert out.success
+    assert stats["success"]
     # Via-point rewards were collected at the keyframes and are small (the demonstration is its own reference).
-    via = out.reward_terms["via_points"]
+    via = stats["via"]
     assert np.count_nonzero(via) == len(demonstrator.KEYFRAME_NAMES) - 1 and via.min() > -0.05
     # The topology coordinates tell the story: the sleeves' writhe goes from about 0 to about 1.
-    topo = out.series["topology"]
+    topo = stats["topology"]
     assert topo[0, 6] < 0.3 and topo[-1, 6] > 0.9
     assert topo[0, 0] + topo[0, 3] < 0.2
 
 
+def _posture_episode(posture: tuple[float, float]) -> dict:
+    head, shoulder = posture
+    return _episode(DressingParams(head_inclination_deg=head, shoulder_inclination_deg=shoulder))
+
+
+@pytest.fixture(scope="module")
+def every_posture() -> dict:
+    """The demonstration of every distinct posture on the 512-vertex shirt, two processes at a time (2 cores)."""
+    ctx = multiprocessing.get_context("spawn")  # no fork of a process that may hold threads
+    with concurrent.futures.ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:
+        return dict(zip(ALL_POSTURES, pool.map(_posture_episode, ALL_POSTURES)))
+
+
 def test_demonstration_dresses_the_coarse_shirt() -> None:
-    """One full episode on the coarse shirt (305 vertices), in the default test budget."""
-    _, stats = _episode(DressingParams(cloth_spacing_m=0.04))
-    _check(stats)
+    """One full episode on the coarse shirt (305 vertices)."""
+    _check(_episode(DressingParams(cloth_spacing_m=0.04)))
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("head,shoulder", ALL_POSTURES)
-def test_demonstration_dresses_every_posture(head: float, shoulder: float) -> None:
+def test_demonstration_dresses_every_posture(every_posture, head: float, shoulder: float) -> None:
     """Learner postures (shoulder 65-80, head 30) and the estimator's six, on the 512-vertex shirt."""
-    _, stats = _episode(DressingParams(head_inclination_deg=head, shoulder_inclination_deg=shoulder))
-    _check(stats)
+    _check(every_posture[(head, shoulder)])
 
 
 @pytest.mark.slow
 def test_demonstration_dresses_with_self_collision() -> None:
-    _, stats = _episode(DressingParams(cloth_selfcollide=True))
-    _check(stats)
+    _check(_episode(DressingParams(cloth_selfcollide=True)))
 
 
 def test_kinematics_round_trip() -> None:

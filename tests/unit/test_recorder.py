@@ -14,6 +14,7 @@ from common import keys, messages
 from common.messages import core_pb2
 from services.logger.recorder import McapRecorder, SchemaConflict
 from services.logger.recover import recover
+from common.messages import convert
 from common.messages.convert import image_array
 from services.logger.rerun_view import RerunStreamer
 from services.synth.service import SynthConfig, SynthService
@@ -125,18 +126,32 @@ def test_image_array_rejects_short_buffers():
 
 
 def test_rerun_opens_the_recorded_mcap(tmp_path):
-    """Rerun reads our chunked MCAP with its Foxglove/protobuf decoders (what `rerun FILE.mcap` does)."""
+    """Rerun reads our chunked MCAP with its Foxglove/protobuf decoders (what `rerun FILE.mcap` does): a colour image
+    and a float depth image come back pixel for pixel (Rerun shows 32FC1 depth as a plain float image, not DepthImage)."""
     from rerun.chunk import McapReader
 
+    rgb = (np.arange(12 * 16 * 3) % 251).astype(np.uint8).reshape(12, 16, 3)
+    depth = np.linspace(0.5, 2.0, 12 * 16, dtype=np.float32).reshape(12, 16)
+    k_rgb = K_DEPTH.replace("depth", "rgb")
     rec = McapRecorder(tmp_path)
     for i in range(3):
-        payload, _ = messages.encode(depth_msg(i))
-        rec.write(K_DEPTH, "foxglove.RawImage", payload, log_time_ns=10 + i, publish_time_ns=i)
+        for key, img in ((K_DEPTH, depth + i), (k_rgb, rgb)):
+            payload, _ = messages.encode(convert.image_message(img, frame_id="cam", stamp_ns=i))
+            rec.write(key, "foxglove.RawImage", payload, log_time_ns=10 + i, publish_time_ns=i)
     rec.close()
-    rows = collections.Counter()
+    images = collections.defaultdict(list)
     for chunk in McapReader(rec.files[0]).stream():
-        rows[chunk.entity_path] += chunk.num_rows
-    assert rows["/" + K_DEPTH] >= 3  # one row per image (Rerun may add a static row)
+        batch = chunk.to_record_batch()
+        if "Image:buffer" in batch.schema.names:
+            for buf, fmt in zip(batch.column("Image:buffer").to_pylist(), batch.column("Image:format").to_pylist()):
+                images[chunk.entity_path].append((bytes(buf[0]), fmt[0]))
+    assert len(images["/" + K_DEPTH]) == 3 and len(images["/" + k_rgb]) == 3
+    buf, fmt = images["/" + k_rgb][0]
+    assert (fmt["width"], fmt["height"]) == (16, 12)
+    np.testing.assert_array_equal(np.frombuffer(buf, np.uint8).reshape(12, 16, 3), rgb)
+    for i, (buf, fmt) in enumerate(sorted(images["/" + K_DEPTH], key=lambda x: np.frombuffer(x[0], np.float32)[0])):
+        assert (fmt["width"], fmt["height"]) == (16, 12)
+        np.testing.assert_array_equal(np.frombuffer(buf, np.float32).reshape(12, 16), depth + i)
 
 
 def test_rotation_by_time_at_a_flush(tmp_path):

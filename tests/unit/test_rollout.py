@@ -141,7 +141,9 @@ class _FailingWorld:
         return self.inner.step(state, action)
 
 
-def test_divergence_raises_naming_the_cause_and_the_world_stays_usable() -> None:
+def test_divergence_raises_naming_the_cause_and_the_world_stays_usable(tmp_path, monkeypatch, caplog) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo's default handler would write MUJOCO_LOG.TXT here
+    caplog.set_level("INFO", logger="valet.mujoco")
     p = COARSE
     inner = DressingWorld(p)
     traj = _short_demo(p, 12)
@@ -150,6 +152,16 @@ def test_divergence_raises_naming_the_cause_and_the_world_stays_usable() -> None
     assert exc.value.step == 6
     assert exc.value.cause.startswith(("mjWARN_", "non-finite"))
     assert exc.value.cause in str(exc.value)
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    assert any("mujoco: " in r.getMessage() for r in caplog.records)  # the warning went to logging instead
     ok = run_rollout(inner, p, 0, traj)
     ref = run_rollout(DressingWorld(p), p, 0, traj)
     np.testing.assert_array_equal(ok.series["topology"], ref.series["topology"])
+
+
+def test_a_rollout_ends_with_the_episode() -> None:
+    p = dataclasses.replace(DressingParams(cloth=False), episode_s=0.1)  # 5 control steps
+    w = DressingWorld(p)
+    out = run_rollout(w, p, 0, np.tile(w.start_pose, (12, 1)))
+    assert out.steps == 5 and out.rewards.shape == (5,) and out.series["joint_pos"].shape == (5, 14)
+    assert out.sim_time_ns == 100_000_000 and set(out.metrics) >= {"success/dressed", "cloth_stretch"}

@@ -1,0 +1,139 @@
+"""Rollout benchmark: the WorkerPool against direct calls to one worker, and 1 against 2 workers, in one run.
+
+    python benchmarks/rollouts.py [--rollouts 6] [--rounds 5] [--steps 40]
+
+Three simulator worker processes join a router in this process: one in namespace ``bench1``,
+two in ``bench2`` (a worker idles when it has no work, so the namespaces keep the 1-worker and
+2-worker measurements apart without starting and stopping processes). Each round runs, in an
+order that rotates from round to round:
+
+- ``direct``: ``--rollouts`` rollouts sent one after another with ``call`` to the one worker;
+- ``pool1``: the same rollouts through a ``WorkerPool`` over that one worker;
+- ``pool2``: the same rollouts through a ``WorkerPool`` over the two workers.
+
+Reported: rollouts/s of each (median of the rounds), the pool's overhead against direct calls
+(the median over rounds of pool1 / direct - 1, with its range; goal <= 2%) and the speed-up of
+two workers (median of pool1 / pool2 with its range; goal >= 1.8x on 2 cores). The machine's
+speed drifts between rounds by more than 2%, so the overhead is also measured inside each run,
+where drift cancels: the time a run takes over the workers' own rollout time (``wall_time_s``
+of each result), minus 1, for direct calls and for the pool.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # as the launcher gives every service: no BLAS thread fights
+
+import numpy as np  # noqa: E402
+
+from common import keys  # noqa: E402
+from common.bus import ZenohBus  # noqa: E402
+from common.client import WorkerPool  # noqa: E402
+from common.messages import sim_pb2  # noqa: E402
+from common.queries import call  # noqa: E402
+from common.testing import free_port  # noqa: E402
+from common.transport import TransportConfig, loopback, open_session  # noqa: E402
+
+PARAMS = {"cloth_spacing_m": 0.04}
+"""the 305-vertex shirt: about 1 s of work for 40 control steps here"""
+
+
+def requests(start: np.ndarray, n: int, steps: int) -> list[sim_pb2.RolloutRequest]:
+    out = []
+    for i in range(n):
+        rng = np.random.default_rng(i)
+        wiggle = 0.05 * np.sin(np.linspace(0, np.pi, steps))[:, None] * rng.standard_normal(start.shape)[None, :]
+        traj = sim_pb2.Trajectory(dof=start.size, positions=(start[None, :] + wiggle).ravel().tolist())
+        out.append(sim_pb2.RolloutRequest(world="dressing", seed=i, params=PARAMS, trajectory=traj, episode_id=f"b-{i}"))
+    return out
+
+
+def spread(xs: list[float], fmt: str = "{:+.1%}") -> str:
+    return f"{fmt.format(statistics.median(xs))} (rounds {fmt.format(min(xs))} to {fmt.format(max(xs))})"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rollouts", type=int, default=6, help="rollouts per measurement")
+    ap.add_argument("--rounds", type=int, default=5, help="rounds of the three measurements, order rotating")
+    ap.add_argument("--steps", type=int, default=40, help="control steps per rollout (20 ms each)")
+    args = ap.parse_args()
+
+    endpoint = loopback(free_port())
+    router = open_session(TransportConfig(mode="router", listen=(endpoint,)))
+    bus = ZenohBus(router, owns_session=False)
+    procs = []
+    pools: dict[str, WorkerPool] = {}
+    try:
+        for ns, inst in (("bench1", "sim-0"), ("bench2", "sim-1"), ("bench2", "sim-2")):
+            procs.append(subprocess.Popen([sys.executable, "-m", "services.simulator", "--connect", endpoint, "--instance", inst,
+                                           "--namespace", ns, "--log-level", "warning"]))
+        for ns, n in (("bench1", 1), ("bench2", 2)):
+            pools[ns] = WorkerPool(bus, service="simulator", queryable=keys.Topic.ROLLOUT, reply_type=sim_pb2.RolloutResult,
+                                   timeout_s=600, namespace=ns)
+            if not pools[ns].wait_for_workers(n, 120):
+                raise RuntimeError(f"{n} worker(s) of {ns} did not come up")
+        reset = call(bus, keys.queryable("simulator", "sim-0", keys.Topic.RESET, ns="bench1"),
+                     sim_pb2.ResetRequest(world="dressing", params=PARAMS), sim_pb2.StepResult, timeout_s=120)[0]
+        reqs = requests(np.asarray(reset.observations["ctrl"].values), args.rollouts, args.steps)
+        for ns in ("bench1", "bench2"):
+            list(pools[ns].map(reqs[:2], timeout=600))  # warm-up: every worker builds its world
+        direct_key = keys.queryable("simulator", "sim-0", keys.Topic.ROLLOUT, ns="bench1")
+
+        def direct() -> list[sim_pb2.RolloutResult]:
+            return [call(bus, direct_key, r, sim_pb2.RolloutResult, timeout_s=600)[0] for r in reqs]
+
+        measure = {"direct": direct, "pool1": lambda: list(pools["bench1"].map(reqs, timeout=600)),
+                   "pool2": lambda: list(pools["bench2"].map(reqs, timeout=600))}
+        times: dict[str, list[float]] = {k: [] for k in measure}
+        inside: dict[str, list[float]] = {"direct": [], "pool1": []}
+        order = list(measure)
+        for r in range(args.rounds):
+            for name in order[r % 3:] + order[: r % 3]:
+                t0 = time.perf_counter()
+                results = measure[name]()
+                dt = time.perf_counter() - t0
+                times[name].append(dt)
+                if name in inside:
+                    inside[name].append(dt / sum(x.wall_time_s for x in results) - 1)
+        st = pools["bench2"].stats()
+    finally:
+        for p in pools.values():
+            p.close()
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.wait(60)
+        router.close()
+
+    overhead = [p / d - 1 for p, d in zip(times["pool1"], times["direct"])]
+    speedup = [a / b for a, b in zip(times["pool1"], times["pool2"])]
+    pool_extra = [p - d for p, d in zip(inside["pool1"], inside["direct"])]
+    n = args.rollouts
+    print(f"\n{n} rollouts of {args.steps} control steps (dressing, {PARAMS}) per measurement; {args.rounds} rounds in rotating order")
+    print("\n| measurement | time (median) | rollouts/s | against |\n|---|---|---|---|")
+    med = {k: statistics.median(v) for k, v in times.items()}
+    print(f"| direct calls to one worker | {med['direct']:.2f} s | {n / med['direct']:.3f} | baseline |")
+    print(f"| WorkerPool, 1 worker | {med['pool1']:.2f} s | {n / med['pool1']:.3f} | {spread(overhead)} vs direct (goal <= +2%) |")
+    print(f"| WorkerPool, 2 workers | {med['pool2']:.2f} s | {n / med['pool2']:.3f} | "
+          f"{spread(speedup, '{:.2f}x')} vs 1 worker (goal >= 1.8x) |")
+    print("\nOverhead measured inside each run (time of the run / the workers' own rollout time - 1; drift cancels):\n")
+    print("| path | overhead |\n|---|---|")
+    print(f"| direct calls | {spread(inside['direct'])} |")
+    print(f"| WorkerPool, 1 worker | {spread(inside['pool1'])} |")
+    print(f"| the pool beyond direct calls | {spread(pool_extra, '{:+.2%}')} (goal <= +2%) |")
+    print(f"\n2-worker pool: {st.completed} completed, per worker " +
+          ", ".join(f"{w.instance} {w.done}" for w in st.workers.values()) + f", re-sent {st.resent}")
+
+
+if __name__ == "__main__":
+    main()
