@@ -1,6 +1,6 @@
 """Rollout benchmark: the WorkerPool against direct calls to one worker, and 1 against 2 workers, in one run.
 
-    python benchmarks/rollouts.py [--rollouts 6] [--rounds 5] [--steps 40]
+    python benchmarks/rollouts.py [--rollouts 4] [--rounds 8] [--steps 40]
 
 Three simulator worker processes join a router in this process: one in namespace ``bench1``,
 two in ``bench2`` (a worker idles when it has no work, so the namespaces keep the 1-worker and
@@ -63,8 +63,8 @@ def spread(xs: list[float], fmt: str = "{:+.1%}") -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--rollouts", type=int, default=6, help="rollouts per measurement")
-    ap.add_argument("--rounds", type=int, default=5, help="rounds of the three measurements, order rotating")
+    ap.add_argument("--rollouts", type=int, default=4, help="rollouts per measurement")
+    ap.add_argument("--rounds", type=int, default=8, help="rounds of the three measurements, order rotating")
     ap.add_argument("--steps", type=int, default=40, help="control steps per rollout (20 ms each)")
     args = ap.parse_args()
 
@@ -96,6 +96,7 @@ def main() -> None:
                    "pool2": lambda: list(pools["bench2"].map(reqs, timeout=600))}
         times: dict[str, list[float]] = {k: [] for k in measure}
         inside: dict[str, list[float]] = {"direct": [], "pool1": []}
+        work: dict[str, list[float]] = {"pool1": [], "pool2": []}  # the workers' own seconds per rollout
         order = list(measure)
         for r in range(args.rounds):
             for name in order[r % 3:] + order[: r % 3]:
@@ -105,6 +106,8 @@ def main() -> None:
                 times[name].append(dt)
                 if name in inside:
                     inside[name].append(dt / sum(x.wall_time_s for x in results) - 1)
+                if name in work:
+                    work[name].append(sum(x.wall_time_s for x in results) / len(results))
         st = pools["bench2"].stats()
     finally:
         for p in pools.values():
@@ -118,6 +121,8 @@ def main() -> None:
     overhead = [p / d - 1 for p, d in zip(times["pool1"], times["direct"])]
     speedup = [a / b for a, b in zip(times["pool1"], times["pool2"])]
     pool_extra = [p - d for p, d in zip(inside["pool1"], inside["direct"])]
+    slowdown = [b / a for a, b in zip(work["pool1"], work["pool2"])]
+    busy = [n_ * w / (2 * t) for n_, w, t in zip([args.rollouts] * args.rounds, work["pool2"], times["pool2"])]
     n = args.rollouts
     print(f"\n{n} rollouts of {args.steps} control steps (dressing, {PARAMS}) per measurement; {args.rounds} rounds in rotating order")
     print("\n| measurement | time (median) | rollouts/s | against |\n|---|---|---|---|")
@@ -131,6 +136,11 @@ def main() -> None:
     print(f"| direct calls | {spread(inside['direct'])} |")
     print(f"| WorkerPool, 1 worker | {spread(inside['pool1'])} |")
     print(f"| the pool beyond direct calls | {spread(pool_extra, '{:+.2%}')} (goal <= +2%) |")
+    print("\nWhat limits two workers (per round, medians): the speed-up is 2 x (a rollout's time alone / its time with two "
+          "running) x the share of the run both workers are busy\n")
+    print("| factor | value |\n|---|---|")
+    print(f"| a rollout's own time with two running / alone | {spread(slowdown, '{:.3f}x')} |")
+    print(f"| share of the 2-worker run both workers are busy | {spread(busy, '{:.1%}')} |")
     print(f"\n2-worker pool: {st.completed} completed, per worker " +
           ", ".join(f"{w.instance} {w.done}" for w in st.workers.values()) + f", re-sent {st.resent}")
 

@@ -10,6 +10,7 @@ queryable knows when its caller gives up (``QueryContext.deadline``).
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Callable, Mapping, Protocol
 
@@ -177,6 +178,23 @@ class _ZenohSample:
         return timestamp_ns(self._s.timestamp)
 
 
+class _Subscription:
+    """A subscriber and the event its callback handler sets once it delivered its last sample.
+
+    zenoh-python runs a Python callback on a thread of its own, fed by an unbounded channel from
+    the thread that reads the link: the network thread never waits for Python, so a slow
+    handler cannot stall keep-alives (a receive thread blocked past the 1 s lease loses its link,
+    measured with a bounded FifoChannel), and the channel is also why a callback goes on running
+    after ``undeclare``, until the channel is empty; then the handler's ``drop`` is called.
+    """
+
+    __slots__ = ("sub", "drained")
+
+    def __init__(self, sub: zenoh.Subscriber, drained: threading.Event):
+        self.sub = sub
+        self.drained = drained
+
+
 class _ZenohPendingGet:
     __slots__ = ("_token",)
 
@@ -202,10 +220,12 @@ class ZenohBus:
         )
 
     def subscribe(self, key_expr: str, callback: Callable[[RawSample], None]) -> object:
-        return self.session.declare_subscriber(key_expr, _direct(lambda s: callback(_ZenohSample(s))))
+        drained = threading.Event()
+        sub = self.session.declare_subscriber(key_expr, zenoh.handlers.Callback(lambda s: callback(_ZenohSample(s)), drained.set))
+        return _Subscription(sub, drained)
 
     def queryable(self, key_expr: str, callback: Callable[[RawQuery], None]) -> object:
-        return self.session.declare_queryable(key_expr, _direct(lambda q: callback(_ZenohQuery(q))))
+        return self.session.declare_queryable(key_expr, lambda q: callback(_ZenohQuery(q)))
 
     def token(self, key: str) -> object:
         return self.session.liveliness().declare_token(key)
@@ -237,7 +257,13 @@ class ZenohBus:
         )
         return _ZenohPendingGet(token)
 
-    def undeclare(self, handle: object) -> None:
+    def undeclare(self, handle: object, *, timeout_s: float = 10.0) -> None:
+        """Undeclare; for a subscription, return once its callback has run on every sample already
+        received (at most ``timeout_s``), so that nothing is handled after this returns."""
+        if isinstance(handle, _Subscription):
+            handle.sub.undeclare()
+            handle.drained.wait(timeout_s)
+            return
         handle.undeclare()  # type: ignore[attr-defined]
 
     def flush(self, selector: str, timeout_s: float) -> int:
@@ -246,21 +272,6 @@ class ZenohBus:
     def close(self) -> None:
         if self.owns_session:
             self.session.close()
-
-
-def _direct(fn: Callable) -> zenoh.handlers.Callback:
-    """A callback Zenoh runs on the thread that delivers the sample or query (``indirect=False``).
-
-    zenoh-python's default hands each callback to a Python thread of its own through an unbounded
-    channel. Then nothing the service does reaches the link: a full ``queue`` input cannot
-    back-pressure BLOCK publishers (the backlog grows in that channel instead), samples still in the
-    channel are delivered after the subscriber is undeclared (a back-pressured logger hung at
-    SIGTERM on one: tests/integration/test_operations.py), and a ``ping`` answered on the
-    queryable's own thread is no barrier for the samples before it (``common.transport.flush``).
-    Run directly, all three hold; the service base keeps heavy handlers off this thread with its
-    ``queue`` and ``latest`` inputs, and its queryables hand long handlers to a pool.
-    """
-    return zenoh.handlers.Callback(fn, indirect=False)
 
 
 def _raw_reply(r: zenoh.Reply) -> RawReply:

@@ -1,14 +1,17 @@
-"""How a decoded input sample reaches its handler: on Zenoh's delivery thread, or on a thread of the service.
+"""How a decoded input sample reaches its handler: on the thread that delivered it, or on a thread of the service.
 
-``inline``: the handler runs on the thread that delivered the sample (microsecond handlers: a
-counter, a forward). That thread serves the whole link (``common.bus`` runs callbacks directly):
-while a handler holds it, the pings that ``flush`` relies on, the other inputs and, through BLOCK
-congestion control, the publishers wait (tests/integration/test_service_threads.py measures it).
-``queue``: samples wait in a queue bounded in bytes and one thread of the service runs the handler
-on each, in order; a full queue blocks the delivery thread (back-pressure onto BLOCK publishers,
-nothing lost: the logger) or drops the sample (counted). ``latest``: only the newest sample waits;
-one replaced before the handler took it is skipped (counted), so a 30 Hz perception that falls
-behind works on the freshest frame. Either way the delivery thread is free again at once.
+``inline``: the handler runs on the subscription's delivery thread (microsecond handlers: a
+counter, a forward). zenoh-python hands each subscription's samples to a Python thread of its
+own through an unbounded channel, so the network thread never waits for a handler (a receive
+thread that waits past the 1 s lease loses its link); a slow inline handler therefore stalls
+nothing else but falls behind without bound: at 50 ms of work per 10 ms of stream every frame
+waits for all those before it (tests/integration/test_service_threads.py: over a second late
+within 3 s). ``queue``: samples wait in a queue bounded in bytes and one thread of the service
+runs the handler on each, in order; when it is full the delivery thread waits (``block``: nothing
+lost, the logger; the backlog then waits in zenoh-python's channel, so memory is bounded only by
+``drop``) or the sample is dropped and counted (``drop``). ``latest``: only the newest sample
+waits; one replaced before the handler took it is skipped (counted), so a 30 Hz perception that
+falls behind works on the freshest frame (at most one handler period old in that test).
 Decoding and validation stay on the delivery thread, so a bad sample is counted at once.
 """
 

@@ -491,7 +491,7 @@ class Service:
             self._inflight_zero.wait_for(lambda: self._inflight == 0, timeout=max(0.0, deadline - time.monotonic()))
         for executor in self._executors:
             executor.shutdown(wait=True, cancel_futures=False)
-        for inp in self._inputs:
+        for inp in self._inputs:  # returns once every sample already received is handed to the input
             try:
                 self.bus.undeclare(inp.handle)
             except Exception as exc:

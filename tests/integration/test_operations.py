@@ -87,8 +87,8 @@ def _still_running(procs: dict[int, float]) -> list[int]:
 # ----------------------------------------------------------------- 1. SIGTERM
 @pytest.mark.parametrize("queue_mb", [
     pytest.param(None, id="default-queue"),
-    # a 2 MiB write queue: intake is back-pressured (blocked on the writer) when the signal comes; with
-    # zenoh-python's default indirect callbacks this case hung forever (common/bus.py, _direct)
+    # a 2 MiB write queue: intake is back-pressured (blocked on the writer) when the signal comes; samples
+    # delivered after undeclare once hung this case forever (common/bus.py: undeclare waits for the drop)
     pytest.param(2, id="back-pressured"),
 ])
 def test_sigterm_logger_exits_0_with_a_finished_file_holding_every_message(router, tmp_path, queue_mb):

@@ -2,8 +2,9 @@
 
 1. A service whose input handler takes 50 ms a sample, fed at 100 Hz: with a ``latest`` input its ping, its status
    and its other input are not delayed, and it works on frames at most about one handler period old. Run
-   ``inline``, the same handler holds the delivery thread and delays the ping and the other input by far more
-   than a handler period (the test's contrast).
+   ``inline`` (zenoh-python calls each subscription's callback on a thread of its own, through an unbounded
+   channel), the ping is not delayed either, but the handler falls further behind with every frame: the test's
+   contrast.
 2. SIGTERM during a 30 s rollout: the caller gets an error reply (``shutdown``) at once, so does a rollout queued
    behind it, and the worker exits 0 within the launcher's grace.
 """
@@ -73,8 +74,7 @@ def _run(router, tmp_path, mode: str, seconds: float = 3.0) -> dict:
             time.sleep(0.05)
         feeder.join()
         t_end = time.monotonic()
-        if mode != "inline":  # inline, the stalled link dropped ticks (their publisher drops when congested)
-            wait_until(lambda: _metrics(session, inst)["ticks"] >= sent["ticks"], 30, "every tick")
+        wait_until(lambda: _metrics(session, inst)["ticks"] >= sent["ticks"], 30, "every tick")
         m = _metrics(session, inst)
         in_run = [t for t in statuses if t_start <= t <= t_end]
         gaps = np.diff([t_start, *in_run, t_end])
@@ -106,9 +106,8 @@ def test_a_50ms_handler_on_a_100hz_stream_does_not_delay_ping_status_or_other_in
     assert latest["frames_handled"] >= 20 and latest["input/frames/skipped"] >= 100, latest
     assert latest["frame_age_max_ms"] < 150.0, latest  # it works on the newest frame: at most a handler period old
     inline = _run(router, tmp_path, "inline")
-    # The contrast: inline, the handler holds the thread that delivers everything on the link.
-    assert inline["ping_p95_ms"] > 40.0 and inline["ping_p95_ms"] > 3 * latest["ping_p95_ms"], (inline, latest)
-    assert inline["tick_delay_p95_ms"] > 40.0 or inline["ticks"] < 0.9 * inline["sent_ticks"], inline
+    # The contrast: inline, every frame waits its turn and the backlog grows (50 ms of work per 10 ms of stream).
+    assert inline["frame_age_max_ms"] > 1000.0 and inline["frame_age_max_ms"] > 10 * latest["frame_age_max_ms"], (inline, latest)
 
 
 def _ping_status(session, instance) -> core_pb2.Status:
