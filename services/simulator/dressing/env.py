@@ -26,6 +26,7 @@ from __future__ import annotations
 import collections
 import copy
 import dataclasses
+import functools
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -437,7 +438,9 @@ _OBS_SHAPES = {
 }
 
 
+@functools.lru_cache(maxsize=8)
 def _spec(dt_ns: int) -> WorldSpec:
+    """The spec for a control period (cached: the service reads it on every interactive step)."""
     names = {"joint_pos": c.JOINT_NAMES, "joint_vel": c.JOINT_NAMES, "ctrl": c.JOINT_NAMES, "topology": topology.POSE_NAMES}
     return WorldSpec(
         name="dressing",
