@@ -9,6 +9,11 @@
    Goal: median <= 1.5x raw.
 3. Logger: a logger process records two 30 Hz 512x424 RGB-D cameras (rgb8 + 32FC1 each) and a
    1 kHz small-message stream for ``--seconds``; reports loss and the logger's CPU time per frame.
+4. The Rerun view's cost: a logger process records the dressing world's own camera frames (the
+   rendered demonstration's first ``--view-frames``, every stream of a frame) with the .rrd: raw images
+   without the scene (the view before the scene), JPEG + PNG-16 without and with the scene.
+   Goals: compressed images and the scene cost no more than raw images did; the scene adds <= 20%.
+   ``--view-only`` runs this table alone.
 """
 
 from __future__ import annotations
@@ -177,19 +182,35 @@ def query_latency(n: int, endpoint: str) -> dict[str, float]:
     return {k: min(v) for k, v in out.items()}
 
 
-def logger_load(seconds: float, endpoint: str, session: zenoh.Session, *, rrd: bool) -> dict[str, float]:
-    """Run a logger process under 2 x 30 Hz RGB-D + 1 kHz small messages; loss and CPU per frame."""
+def _start_logger(endpoint: str, session: zenoh.Session, extra: list[str]) -> tuple[Path, subprocess.Popen]:
+    """A logger process recording into a fresh directory, once its liveliness token is up."""
     tmp = Path(tempfile.mkdtemp(prefix="valet-bench-"))
     args = [sys.executable, "-m", "services.logger", "--connect", endpoint, "--output-dir", str(tmp), "--log-level", "warning"]
-    args += [] if rrd else ["--no-rrd"]
-    proc = subprocess.Popen(args, cwd=tmp)
+    proc = subprocess.Popen(args + extra, cwd=tmp)
+    token = keys.alive("logger", "logger-0")
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if any(r.ok is not None for r in session.liveliness().get(token, timeout=1)):
+            break
+        time.sleep(0.05)
+    return tmp, proc
+
+
+def _wait_recorded(session: zenoh.Session, expected: int, timeout_s: float = 60.0) -> None:
+    ctl = keys.queryable("logger", "logger-0", keys.Topic.CONTROL)
+    bus = _bus(session)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        st = call(bus, ctl, core_pb2.LoggerControl(command="status"), core_pb2.LoggerState, timeout_s=5)[0]
+        if st.messages >= expected:
+            break
+        time.sleep(0.1)
+
+
+def logger_load(seconds: float, endpoint: str, session: zenoh.Session, *, rrd: bool) -> dict[str, float]:
+    """Run a logger process under 2 x 30 Hz RGB-D + 1 kHz small messages; loss and CPU per frame."""
+    tmp, proc = _start_logger(endpoint, session, [] if rrd else ["--no-rrd"])
     try:
-        token = keys.alive("logger", "logger-0")
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            if any(r.ok is not None for r in session.liveliness().get(token, timeout=1)):
-                break
-            time.sleep(0.05)
         enc_img = zenoh.Encoding(messages.encoding_of(RawImage))
         cc = zenoh.CongestionControl.BLOCK
         pubs = {}
@@ -222,14 +243,7 @@ def logger_load(seconds: float, endpoint: str, session: zenoh.Session, *, rrd: b
             time.sleep(0.0005)
         wall = time.monotonic() - t0
         expected = sent_frames + sent_small
-        ctl = keys.queryable("logger", "logger-0", keys.Topic.CONTROL)
-        bus = _bus(session)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            st = call(bus, ctl, core_pb2.LoggerControl(command="status"), core_pb2.LoggerState, timeout_s=5)[0]
-            if st.messages >= expected:
-                break
-            time.sleep(0.1)
+        _wait_recorded(session, expected)
         cpu1 = psutil.Process(proc.pid).cpu_times()
         proc.send_signal(signal.SIGINT)
         proc.wait(120)
@@ -250,16 +264,103 @@ def logger_load(seconds: float, endpoint: str, session: zenoh.Session, *, rrd: b
             proc.kill()
 
 
+VIEW_VARIANTS = {
+    "raw images, no scene (the .rrd before the scene)": (["--rrd-images", "raw"], False),
+    "JPEG + PNG-16, no scene": ([], False),
+    "JPEG + PNG-16 + scene": ([], True),
+}
+
+
+def dressing_frames(n: int) -> list[list[tuple[str, str, bytes]]]:
+    """The first ``n`` camera frames of the rendered dressing demonstration: per frame, (topic, encoding, payload)."""
+    from services.simulator.rollout import run_rollout
+    from services.simulator.world import make_world
+
+    world = make_world("dressing", render=True)
+    frames: list[list[tuple[str, str, bytes]]] = []
+
+    def on_frame(f):
+        if len(frames) < n:
+            frames.append([(t, *reversed(messages.encode(m))) for t, m in world.stream_messages(f)])
+
+    traj = world.demonstration()
+    run_rollout(world, None, 0, traj[: max(2, int(n * (1 / 15) / world.params.control_dt_s) + 2)], on_frame=on_frame,
+                frame_every_ns=int(1e9 / 15))
+    return frames
+
+
+def logger_view_cost(frames, endpoint: str, session: zenoh.Session, variant: str) -> float:
+    """Logger CPU (ms) per camera frame of the dressing world, with the .rrd, for one VIEW_VARIANTS entry."""
+    extra, scene = VIEW_VARIANTS[variant]
+    tmp, proc = _start_logger(endpoint, session, extra)
+    try:
+        pubs = {}
+        for frame in frames[:1]:
+            for topic, enc, _ in frame:
+                if scene or topic != keys.Topic.SCENE:
+                    pubs[topic] = session.declare_publisher(keys.stream("simulator", "sim-0", topic), encoding=zenoh.Encoding(enc),
+                                                            congestion_control=zenoh.CongestionControl.BLOCK)
+        for p in pubs.values():
+            _wait_matching(p)
+        cpu0 = psutil.Process(proc.pid).cpu_times()
+        sent = 0
+        for frame in frames:  # at 30 Hz: the logger keeps up, so the CPU is its work, not a backlog
+            t = time.monotonic()
+            for topic, _, payload in frame:
+                if topic in pubs:
+                    pubs[topic].put(payload)
+                    sent += 1
+            time.sleep(max(0.0, 1 / 30 - (time.monotonic() - t)))
+        _wait_recorded(session, sent)
+        time.sleep(0.5)  # the Rerun thread trails the MCAP writer by its queue
+        cpu1 = psutil.Process(proc.pid).cpu_times()
+        for p in pubs.values():
+            p.undeclare()
+        return 1000 * ((cpu1.user + cpu1.system) - (cpu0.user + cpu0.system)) / len(frames)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(120)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def view_table(endpoint: str, session: zenoh.Session, *, n_frames: int, rounds: int) -> None:
+    frames = dressing_frames(n_frames)
+    names = list(VIEW_VARIANTS)
+    cost: dict[str, list[float]] = {v: [] for v in names}
+    for r in range(rounds):
+        for v in names[r % len(names):] + names[: r % len(names)]:
+            cost[v].append(logger_view_cost(frames, endpoint, session, v))
+    base, full, noscene = (cost[names[0]], cost[names[2]], cost[names[1]])
+    print(f"\nLogger CPU per dressing camera frame, MCAP + .rrd ({len(frames)} frames at 30 Hz, {rounds} rounds, rotating order;"
+          " median (range); ratio: median of the per-round ratios)")
+    print("\n| .rrd content | logger CPU per frame | ratio to raw images | goal |\n|---|---|---|---|")
+    for v in names:
+        ratios = [a / b for a, b in zip(cost[v], base)]
+        goal = {names[0]: "baseline", names[1]: "", names[2]: "<= 1.0x"}[v]
+        print(f"| {v} | {statistics.median(cost[v]):.2f} ms ({min(cost[v]):.2f}-{max(cost[v]):.2f}) | "
+              f"{statistics.median(ratios):.2f}x ({min(ratios):.2f}-{max(ratios):.2f}) | {goal} |")
+    scene = [a / b for a, b in zip(full, noscene)]
+    print(f"| the scene's share (with / without it) | | {statistics.median(scene):.2f}x ({min(scene):.2f}-{max(scene):.2f}) | <= 1.2x |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="smaller counts (for a smoke run)")
     ap.add_argument("--seconds", type=float, default=10.0, help="logger load duration")
     ap.add_argument("--rounds", type=int, default=6, help="rounds of each throughput comparison")
+    ap.add_argument("--view-only", action="store_true", help="only the logger's Rerun-view cost table")
+    ap.add_argument("--view-frames", type=int, default=60, help="dressing camera frames per view-cost round")
+    ap.add_argument("--view-rounds", type=int, default=5, help="rounds of the view-cost table")
     args = ap.parse_args()
     port = free_port()
     endpoint = loopback(port)
     router = open_session(TransportConfig(mode="router", listen=(endpoint,)))
     try:
+        if args.view_only:
+            view_table(endpoint, router, n_frames=20 if args.quick else args.view_frames, rounds=2 if args.quick else args.view_rounds)
+            return
         n_small, n_big, n_q = (5000, 100, 300) if args.quick else (50_000, 1000, 2000)
         rows = []
         r = throughput(64, n_small, endpoint, rounds=args.rounds)
@@ -283,6 +384,7 @@ def main() -> None:
             label = "MCAP + .rrd" if rrd else "MCAP only"
             print(f"| {label} | {r['wall_s']:.1f} | {r['frames']} | {r['small']} | {r['recorded']} / {r['expected']} | "
                   f"{r['expected'] - r['recorded']} | {r['cpu_ms_per_frame']:.2f} ms | {100 * r['cpu_share']:.0f}% | {r['mb']:.0f} |")
+        view_table(endpoint, router, n_frames=20 if args.quick else args.view_frames, rounds=2 if args.quick else args.view_rounds)
     finally:
         router.close()
 

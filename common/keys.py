@@ -46,6 +46,8 @@ class Topic:
     JOINTS = "joints"
     TF = "tf"
     TOPOLOGY = "topology"
+    SCENE = "scene"
+    REWARD = "reward"
     EPISODE = "episode"
     # sample source (the synthetic sensor stream of the foundation)
     SCALARS = "scalars"

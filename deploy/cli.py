@@ -5,6 +5,7 @@
     valet rollout --world W ...         run rollouts over every live simulator worker
     valet replay FILE.mcap [--rate X]   publish a recording back onto Zenoh
     valet mcap recover BROKEN FIXED     rebuild a finished MCAP from a truncated one
+    valet view FILE.rrd [--port P]      open a Rerun recording in Rerun's web viewer (served until Ctrl-C)
     valet messages generate|check       compile the .proto files / check the committed modules
 """
 

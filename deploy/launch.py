@@ -59,6 +59,9 @@ class LaunchArgs:
     """Seconds a child gets to exit after SIGINT before it is killed."""
     log_level: str = "info"
     """Log level passed to the services."""
+    rerun_serve: bool = False
+    """Serve the live recording in Rerun's web viewer (the logger prints the address); the system then runs
+    on after its stop_on message, until Ctrl-C or the duration."""
 
 
 @dataclass
@@ -99,7 +102,8 @@ def _connect_endpoints(listen: tuple[str, ...]) -> tuple[str, ...]:
 
 
 class Launcher:
-    def __init__(self, system: SystemConfig, *, connect: tuple[str, ...] = (), log_level: str = "info", grace_s: float = 20.0):
+    def __init__(self, system: SystemConfig, *, connect: tuple[str, ...] = (), log_level: str = "info", grace_s: float = 20.0,
+                 rerun_serve: bool = False):
         self.system = system
         self.ns = system.transport.namespace
         self.grace_s = grace_s
@@ -130,6 +134,8 @@ class Launcher:
                 if system.path is not None:
                     argv += ["--config", str(system.path)]
                 argv += child_transport.to_args() + list(entry.args)
+                if rerun_serve and entry.name == "logger":
+                    argv.append("--rerun-serve")
                 self.children.append(Child(entry.name, inst, argv, entry.restart))
         self._live_sub = self.session.liveliness().declare_subscriber(keys.any_alive(ns=self.ns), self._on_token, history=True)
         self._status_sub = self.session.declare_subscriber(keys.any_status(ns=self.ns), self._on_status)
@@ -308,7 +314,8 @@ def run(args: LaunchArgs) -> int:
         return 2
     duration = system.duration_s if args.duration is None else args.duration
     try:
-        launcher = Launcher(system, connect=args.connect, log_level=args.log_level, grace_s=args.grace_s)
+        launcher = Launcher(system, connect=args.connect, log_level=args.log_level, grace_s=args.grace_s,
+                            rerun_serve=args.rerun_serve)
     except Exception as exc:  # zenoh cannot listen (port taken) or connect
         print(f"valet launch: cannot start the zenoh router/session: {exc}", file=sys.stderr)
         return 1
@@ -332,12 +339,18 @@ def run(args: LaunchArgs) -> int:
         print(f"valet launch: {system.name}: {len(launcher.children)} processes ready "
               f"(router {', '.join(launcher.router_endpoints)})", flush=True)
         deadline = time.monotonic() + duration if duration > 0 else float("inf")
+        if args.rerun_serve:
+            deadline = float("inf") if args.duration is None else deadline
+        served = False
         live = Live(launcher.table(), console=Console(), refresh_per_second=2, transient=False) if show_table else None
         if live:
             live.start()
         try:
             while not launcher.stop_event.is_set() and time.monotonic() < deadline:
-                if launcher.stop_on_seen.is_set():
+                if launcher.stop_on_seen.is_set() and args.rerun_serve and not served:
+                    served = True
+                    print(f"valet launch: {system.stop_on} reported: serving the recording until Ctrl-C", flush=True)
+                if launcher.stop_on_seen.is_set() and not args.rerun_serve:
                     print(f"valet launch: {system.stop_on} reported: stopping", flush=True)
                     time.sleep(1.0)  # let the last samples reach the logger
                     break

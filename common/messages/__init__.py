@@ -51,6 +51,11 @@ REGISTRY: dict[str, type[Message]] = _collect()
 """Full message name (``foxglove.RawImage``, ``valet.Status``) -> generated class."""
 
 
+WALL_CLOCK_SCHEMAS = frozenset({"valet.Status", "valet.LoggerState"})
+"""Schemas whose stamp is the wall clock; every other stamp is simulation time (ARCHITECTURE.md, "Time").
+A viewer puts these on ``log_time`` only, never on ``sim_time``."""
+
+
 BY_ENCODING: dict[str, type[Message]] = {_PREFIX + name: cls for name, cls in REGISTRY.items()}
 """Zenoh encoding string -> generated class (the hot path's one lookup)."""
 

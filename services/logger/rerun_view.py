@@ -1,42 +1,131 @@
 """Rerun streamer: decoded Valet/Foxglove messages in, Rerun archetypes out (live viewer, server, .rrd).
 
-Entity paths mirror keys (``common.keys.entity_path``: ``sim-0/camera/kinect/depth``). Depth
-images log as ``DepthImage`` with their metre scale, colour as ``Image``, point clouds and markers
-as ``Points3D``, transforms as ``Transform3D`` (one entity per child frame under the tf key),
-camera calibration as ``Pinhole``, and the scalar fields of status, progress and task state as
-``Scalars``. Timelines: ``log_time`` (Zenoh timestamp) and ``stamp`` (the message's own time).
+Entity paths mirror keys (``common.keys.entity_path``: ``sim-0/camera/kinect/depth``).
+
+- **Time.** Two timelines, one per time base: ``log_time`` (the Zenoh timestamp, every message)
+  and ``sim_time`` (the message's own stamp: simulation time). Stamps of the wall-clock schemas
+  (``common.messages.WALL_CLOCK_SCHEMAS``: status) go on ``log_time`` only.
+- **Frames.** ``tf`` edges become Rerun's named transform frames (``<instance>/<frame_id>``); a
+  message with a ``frame_id`` gets that frame (``CoordinateFrame``), so markers, clouds and scene
+  shapes sit where the frame tree puts them; a tree's root (``sim-0/world``) is the 3D view's origin.
+- **Cameras.** A ``CameraCalibration`` on ``.../kinect/info`` is the ``Pinhole`` of the camera
+  entity ``.../kinect``, from the camera's optical frame to its image plane, and the images below it
+  (``.../kinect/rgb``, ``.../kinect/depth``) lie on that plane: the frustum and the image show in 3D.
+  Colour goes into the .rrd as JPEG, depth as 16-bit millimetre PNG (lossless at a Kinect's
+  precision); the MCAP keeps the raw messages.
+- **Scene.** ``foxglove.SceneUpdate`` entities are drawn by ``rerun_scene``; an entity whose content
+  did not change since it was last drawn is not logged again, and a mesh whose faces did not change
+  logs only its new vertices.
+- **Layout.** The blueprint is assembled from the configured view sections (``blueprint``) over the
+  entities logged so far, and re-sent when what the sections see changes.
 """
 
 from __future__ import annotations
 
+import hashlib
+import urllib.parse
+
+import cv2
 import numpy as np
 import rerun as rr
 from google.protobuf.message import Message
 
 from common import keys
-from common.messages import convert
+from common.messages import WALL_CLOCK_SCHEMAS, convert
+from services.logger import blueprint, rerun_scene
 
 _STATUS_SCALARS = ("received", "published", "errors", "queries", "received_per_s", "published_per_s")
 
-# RawImage encodings -> how Rerun shows them (depth images with their metre scale)
-_IMAGE_KINDS = {"32FC1": "depth", "16UC1": "depth", "mono16": "depth", "bgr8": "bgr"}
+# RawImage encodings -> how Rerun shows them
+_IMAGE_KINDS = {"32FC1": "depth", "16UC1": "depth", "mono16": "depth", "rgb8": "rgb", "bgr8": "bgr"}
+
+FILE_BATCHING = rr.ChunkBatcherConfig(flush_tick=1.0, flush_num_bytes=8 * 1024 * 1024)
+"""chunking of a recording that only goes to an .rrd file"""
+IMAGE_PLANE_M = 0.4
+"""distance of the camera's image plane from its centre in the 3D view, metres"""
+LAYOUT_SETTLE_NS = 1_000_000_000
+"""the layout goes out once it has not changed for this long (log time, ns) after the first section showed
+something: Rerun's web viewer keeps the first layout an .rrd holds, so the first one sent must be whole"""
+
+
+_PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
+"""zlib level 1 and the "up" row filter: on the dressing world's noisy depth about 3 ms and 28 KB a frame,
+against 7 ms for OpenCV's default adaptive filters"""
+
+
+def depth_png(arr: np.ndarray, metres_per_unit: float) -> bytes:
+    """16-bit PNG of a depth image in millimetres (0 = invalid; NaN, negative and > 65.535 m become 0)."""
+    if arr.dtype == np.uint16 and metres_per_unit == 1e-3:
+        mm = arr
+    else:
+        mm_f = arr.astype(np.float32) * np.float32(metres_per_unit * 1000.0)
+        np.rint(mm_f, out=mm_f)
+        mm_f[~((mm_f > 0) & (mm_f <= 65535))] = 0  # NaN compares False: cleared too
+        mm = mm_f.astype(np.uint16)
+    ok, buf = cv2.imencode(".png", mm, _PNG_FAST)
+    if not ok:
+        raise ValueError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def _stamp(msg: Message) -> int | None:
+    """A message's simulation time: its stamp, or the first transform's / scene entity's timestamp."""
+    t = convert.stamp_ns(msg)
+    if t is not None:
+        return t
+    for repeated in ("transforms", "entities"):
+        if repeated in msg.DESCRIPTOR.fields_by_name and len(getattr(msg, repeated)):
+            return convert.stamp_ns(getattr(msg, repeated)[0])
+    return None
+
+
+def _segment(name: str) -> str:
+    """A name usable as one entity-path part (Rerun splits at '/')."""
+    return name.replace("/", "_") or "_"
 
 
 class RerunStreamer:
-    """Logs messages to one Rerun recording with any of: a live viewer, a gRPC server, an .rrd file."""
+    """Logs messages to one Rerun recording with any of: a live viewer, a served viewer, an .rrd file."""
 
-    def __init__(self, *, application_id: str = "valet", connect: str = "", serve: bool = False, rrd_path: str = ""):
-        self.rec = rr.RecordingStream(application_id)
-        sinks = []
+    def __init__(self, *, application_id: str = "valet", connect: str = "", serve: bool = False, web_port: int = 0,
+                 grpc_port: int = 0, rrd_path: str = "", sections: tuple[str, ...] = (), jpeg_quality: int = 90,
+                 compress_images: bool = True):
+        # A file alone is read whole later: bigger chunks (1 s of rows) load faster in a viewer (6,900
+        # chunks of the default episode at Rerun's 200 ms tick); a live viewer keeps the 200 ms latency.
+        live = bool(connect or serve)
+        self.rec = rr.RecordingStream(application_id, batcher_config=None if live else FILE_BATCHING)
+        sinks: list = []
         if connect:
             sinks.append(rr.GrpcSink(connect))
         if rrd_path:
             sinks.append(rr.FileSink(rrd_path))
+        self.serve_url = ""
+        self.web_url = ""
+        if serve:
+            self.serve_url = rr.serve_grpc(grpc_port=grpc_port or None, recording=self.rec)
+            sinks.append(rr.GrpcSink(self.serve_url))
+            if web_port:
+                rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=self.serve_url)
+                self.web_url = f"http://127.0.0.1:{web_port}/?url={urllib.parse.quote(self.serve_url, safe='')}"
         if sinks:
             self.rec.set_sinks(*sinks)
-        self.serve_url = rr.serve_grpc(recording=self.rec) if serve else ""
+        self.jpeg_quality = int(jpeg_quality)
+        self.compress_images = compress_images
+        self.index = blueprint.EntityIndex()
+        self.sections = blueprint.load_sections(sections)
         self.logged = 0
         self.skipped = 0
+        self.blueprints_sent = 0
+        self._layout: tuple | None = None
+        self._pending: blueprint.Layout | None = None
+        self._pending_since_ns = 0
+        self._now_ns = 0
+        self._framed: set[str] = set()
+        self._tf: dict[str, tuple] = {}
+        self._pinholes: dict[str, tuple] = {}
+        self._series: dict[str, list[str]] = {}
+        self._scene: dict[str, bytes] = {}
+        self._mesh_faces: dict[str, bytes] = {}
 
     def shows(self, schema: str) -> bool:
         """Whether messages of ``schema`` (full name) have a Rerun view."""
@@ -44,79 +133,198 @@ class RerunStreamer:
 
     def log(self, key: str, msg: Message, *, log_time_ns: int) -> bool:
         """Log one message at its entity path; False if its type has no Rerun view (it is still in the MCAP)."""
-        entity = keys.entity_path(key)
-        self.rec.set_time("log_time", timestamp=np.datetime64(log_time_ns, "ns"))
-        stamp = convert.stamp_ns(msg)
-        if stamp is not None:
-            self.rec.set_time("stamp", duration=np.timedelta64(stamp, "ns"))
         name = msg.DESCRIPTOR.full_name
         handler = getattr(self, "_log_" + name.replace(".", "_"), None)
         if handler is None:
             self.skipped += 1
             return False
-        handler(entity, msg)
+        entity = keys.entity_path(key)
+        self.rec.reset_time()
+        self.rec.set_time("log_time", timestamp=np.datetime64(log_time_ns, "ns"))
+        if name not in WALL_CLOCK_SCHEMAS:
+            stamp = _stamp(msg)
+            if stamp is not None:
+                self.rec.set_time("sim_time", duration=np.timedelta64(stamp, "ns"))
+        handler(entity, entity.split("/", 1)[0], msg)
         self.logged += 1
+        self._now_ns = max(self._now_ns, log_time_ns)
+        self.update_blueprint()
         return True
 
+    # -- helpers
+    def _put(self, path: str, archetype, kind: str, *, static: bool = False) -> None:
+        self.rec.log(path, archetype, static=static)
+        self.index.add(path, kind)
+
+    def _frame(self, path: str, frame: str) -> None:
+        """Give entity ``path`` the named frame ``frame`` (once)."""
+        if path in self._framed:
+            return
+        self._framed.add(path)
+        self.rec.log(path, rr.CoordinateFrame(frame), static=True)
+
+    def _scalars(self, entity: str, values: dict[str, float]) -> None:
+        """Named values as plot series: ``a/b`` goes to entity ``<entity>/a`` as series ``b``; one log call per
+        entity (a batch of N scalars costs what one does: 0.17 ms here, so 14 joints cost one call, not 14)."""
+        groups: dict[str, tuple[list[str], list[float]]] = {}
+        for k, v in values.items():
+            head, _, leaf = k.rpartition("/")
+            names, vals = groups.setdefault(f"{entity}/{head}" if head else entity, ([], []))
+            names.append(leaf)
+            vals.append(float(v))
+        for path, (names, vals) in groups.items():
+            if self._series.get(path) != names:
+                self._series[path] = names
+                self.rec.log(path, rr.SeriesLines(names=names), static=True)
+            self._put(path, rr.Scalars(vals), "scalars")
+
     # -- Foxglove schemas
-    def _log_foxglove_RawImage(self, entity: str, msg) -> None:
+    def _log_foxglove_RawImage(self, entity: str, inst: str, msg) -> None:
+        if msg.frame_id:
+            self._frame(entity, f"{inst}/{msg.frame_id}/image")
         arr = convert.image_array(msg)
         kind = _IMAGE_KINDS.get(msg.encoding)
+        if not self.compress_images:
+            if kind == "depth":
+                self._put(entity, rr.DepthImage(arr, meter=1.0 / convert.DEPTH_SCALE_M[msg.encoding]), "depth")
+            else:
+                self._put(entity, rr.Image(arr[..., ::-1] if kind == "bgr" else arr), "image")
+            return
         if kind == "depth":
-            self.rec.log(entity, rr.DepthImage(arr, meter=1.0 / convert.DEPTH_SCALE_M[msg.encoding]))
-        elif kind == "bgr":
-            self.rec.log(entity, rr.Image(arr[..., ::-1].copy()))
+            png = depth_png(arr, convert.DEPTH_SCALE_M[msg.encoding])
+            self._put(entity, rr.EncodedDepthImage(png, media_type="image/png", meter=1000.0), "depth")
+        elif kind in ("rgb", "bgr"):
+            bgr = cv2.cvtColor(arr, cv2.COLOR_RGB2BGR) if kind == "rgb" else arr  # a [..., ::-1] view costs 2 ms more
+            ok, jpg = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+            if not ok:
+                raise ValueError("JPEG encoding failed")
+            self._put(entity, rr.EncodedImage(contents=jpg.tobytes(), media_type="image/jpeg"), "image")
         else:
-            self.rec.log(entity, rr.Image(arr))
+            self._put(entity, rr.Image(arr), "image")
 
-    def _log_foxglove_CameraCalibration(self, entity: str, msg) -> None:
-        if len(msg.K) == 9:
-            self.rec.log(entity, rr.Pinhole(image_from_camera=convert.intrinsics(msg), resolution=[msg.width, msg.height]))
+    def _log_foxglove_CameraCalibration(self, entity: str, inst: str, msg) -> None:
+        if len(msg.K) != 9:
+            return
+        camera = entity.rsplit("/", 1)[0] if entity.endswith("/info") else entity
+        value = (tuple(msg.K), msg.width, msg.height, msg.frame_id)
+        if self._pinholes.get(camera) == value:
+            return
+        self._pinholes[camera] = value
+        frames = {}
+        if msg.frame_id:
+            frames = {"parent_frame": f"{inst}/{msg.frame_id}", "child_frame": f"{inst}/{msg.frame_id}/image"}
+        self._put(camera, rr.Pinhole(image_from_camera=convert.intrinsics(msg), resolution=[msg.width, msg.height],
+                                     image_plane_distance=IMAGE_PLANE_M, **frames), "pinhole", static=True)
 
-    def _log_foxglove_PointCloud(self, entity: str, msg) -> None:
-        self.rec.log(entity, rr.Points3D(convert.cloud_points(msg)))
+    def _log_foxglove_PointCloud(self, entity: str, inst: str, msg) -> None:
+        if msg.frame_id:
+            self._frame(entity, f"{inst}/{msg.frame_id}")
+        self._put(entity, rr.Points3D(convert.cloud_points(msg), radii=0.005), "points")
 
-    def _log_foxglove_FrameTransforms(self, entity: str, msg) -> None:
+    def _log_foxglove_FrameTransforms(self, entity: str, inst: str, msg) -> None:
+        """One entity per child frame, logged when its pose changed (static edges are re-sent every frame;
+        Rerun keeps the latest). Each row carries its relation (parent, child): Rerun 0.41 draws neither a
+        batch of relations at one entity nor a static relation with temporal poses (both checked in the
+        web viewer), so a moving link costs one full log call (about 0.5 ms here) per frame."""
         for t in msg.transforms:
-            q = t.rotation
-            self.rec.log(
-                f"{entity}/{t.child_frame_id}",
-                rr.Transform3D(
-                    translation=[t.translation.x, t.translation.y, t.translation.z],
-                    quaternion=rr.Quaternion(xyzw=[q.x, q.y, q.z, q.w]),
-                ),
-            )
+            q, p = t.rotation, t.translation
+            path = f"{entity}/{_segment(t.child_frame_id)}"
+            value = (t.parent_frame_id, p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+            if self._tf.get(path) == value:
+                continue
+            self._tf[path] = value
+            self._put(path, rr.Transform3D.from_fields(translation=value[1:4], quaternion=value[4:],
+                                                       parent_frame=f"{inst}/{t.parent_frame_id}",
+                                                       child_frame=f"{inst}/{t.child_frame_id}"), "transform")
 
-    def _log_foxglove_JointState(self, entity: str, msg) -> None:
+    def _log_foxglove_SceneUpdate(self, entity: str, inst: str, msg) -> None:
+        for d in msg.deletions:
+            if d.type == 1:  # ALL
+                self.rec.log(entity, rr.Clear(recursive=True))
+                self._scene = {k: v for k, v in self._scene.items() if not k.startswith(entity + "/")}
+            else:
+                self.rec.log(f"{entity}/{_segment(d.id)}", rr.Clear(recursive=True))
+                self._scene.pop(f"{entity}/{_segment(d.id)}", None)
+        for e in msg.entities:
+            path = f"{entity}/{_segment(e.id)}"
+            if not any(kv.key == "kind" and kv.value == "dynamic" for kv in e.metadata):  # changes every frame: no digest
+                bare = type(e)()
+                bare.CopyFrom(e)
+                bare.ClearField("timestamp")
+                digest = hashlib.blake2b(bare.SerializeToString(deterministic=True), digest_size=16).digest()
+                if self._scene.get(path) == digest:
+                    continue
+                self._scene[path] = digest
+            shapes = rerun_scene.entity_shapes(e)
+            frame = f"{inst}/{e.frame_id}" if e.frame_id else ""
+            for part, archetype in shapes.parts.items():
+                if frame:
+                    self._frame(f"{path}/{part}", frame)
+                self._put(f"{path}/{part}", archetype, part)
+            if shapes.mesh_vertices is not None:
+                self._mesh(f"{path}/mesh", frame, shapes)
+            self.skipped += shapes.skipped
+
+    def _mesh(self, path: str, frame: str, shapes: rerun_scene.EntityShapes) -> None:
+        if frame:
+            self._frame(path, frame)
+        faces = hashlib.blake2b(shapes.mesh_faces.tobytes() + shapes.mesh_colors.tobytes(), digest_size=16).digest()
+        if self._mesh_faces.get(path) == faces:
+            self._put(path, rr.Mesh3D.from_fields(vertex_positions=shapes.mesh_vertices), "mesh")
+            return
+        self._mesh_faces[path] = faces
+        self._put(path, rr.Mesh3D(vertex_positions=shapes.mesh_vertices, triangle_indices=shapes.mesh_faces,
+                                  vertex_colors=shapes.mesh_colors), "mesh")
+
+    def _log_foxglove_JointState(self, entity: str, inst: str, msg) -> None:
         self._scalars(entity, dict(zip(msg.name, msg.position)))
 
-    def _log_foxglove_JointStates(self, entity: str, msg) -> None:
+    def _log_foxglove_JointStates(self, entity: str, inst: str, msg) -> None:
         self._scalars(entity, {j.name: j.position for j in msg.joints})
 
     # -- Valet schemas
-    def _log_valet_Status(self, entity: str, msg) -> None:
+    def _log_valet_Status(self, entity: str, inst: str, msg) -> None:
         values = {f: float(getattr(msg, f)) for f in _STATUS_SCALARS}
         values.update(msg.metrics)
         self._scalars(entity, values)
 
-    def _log_valet_Scalars(self, entity: str, msg) -> None:
+    def _log_valet_Scalars(self, entity: str, inst: str, msg) -> None:
         self._scalars(entity, dict(msg.values))
 
-    def _log_valet_TopologyState(self, entity: str, msg) -> None:
-        values = dict(zip(msg.names, msg.values))
-        values["reward"] = msg.reward
-        self._scalars(entity, values)
+    def _log_valet_TopologyState(self, entity: str, inst: str, msg) -> None:
+        self._scalars(entity, dict(zip(msg.names, msg.values)))
 
-    def _log_valet_MarkerSet(self, entity: str, msg) -> None:
+    def _log_valet_MarkerSet(self, entity: str, inst: str, msg) -> None:
+        if msg.frame_id:
+            self._frame(entity, f"{inst}/{msg.frame_id}")
         pts = np.asarray(msg.positions, dtype=np.float64).reshape(-1, 3)
         vis = np.asarray(msg.visible, dtype=bool) if len(msg.visible) == len(pts) else np.ones(len(pts), bool)
         labels = [n for n, v in zip(msg.names, vis) if v] if len(msg.names) == len(pts) else None
-        self.rec.log(entity, rr.Points3D(pts[vis], labels=labels, radii=0.01))
+        self._put(entity, rr.Points3D(pts[vis], labels=labels, radii=0.012, colors=[255, 200, 0], show_labels=False), "points")
 
-    def _scalars(self, entity: str, values: dict[str, float]) -> None:
-        for k, v in values.items():
-            self.rec.log(f"{entity}/{k}", rr.Scalars(float(v)))
+    # -- layout
+    def update_blueprint(self, *, force: bool = False) -> bool:
+        """Send the layout once it is whole: the first section shows something and nothing changed for
+        LAYOUT_SETTLE_NS; ``force`` (at close) sends a layout that changed since. True if one was sent."""
+        if not self.sections:
+            return False
+        if self.index.changed:
+            self.index.changed = False
+            layout = blueprint.build(self.index, self.sections)
+            if layout is not None and (self._pending is None or layout.signature != self._pending.signature):
+                self._pending, self._pending_since_ns = layout, self._now_ns
+        p = self._pending
+        if p is None or p.signature == self._layout:
+            return False
+        settled = p.leading and self._now_ns - self._pending_since_ns >= LAYOUT_SETTLE_NS
+        if not (settled or force):
+            return False
+        self._layout = p.signature
+        self.rec.send_blueprint(p.blueprint, make_active=True, make_default=True)
+        self.blueprints_sent += 1
+        return True
 
     def close(self) -> None:
+        self.update_blueprint(force=True)
         self.rec.flush()
         self.rec.disconnect()

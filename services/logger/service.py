@@ -24,6 +24,7 @@ from common.messages import core_pb2
 from common.inputs import BoundedQueue
 from common.service import QueryContext, Service, ServiceError
 from services.logger.recorder import McapRecorder, SchemaConflict
+from services.logger import blueprint
 from services.logger.rerun_view import RerunStreamer
 
 _STOP = object()
@@ -56,9 +57,19 @@ class LoggerConfig:
     rerun_connect: str = ""
     """Stream live to a Rerun viewer at this gRPC URL (e.g. rerun+http://127.0.0.1:9876/proxy)."""
     rerun_serve: bool = False
-    """Serve a Rerun gRPC endpoint that viewers can connect to."""
+    """Serve the recording live: a Rerun gRPC endpoint, and Rerun's web viewer on rerun_web_port (its address is logged)."""
+    rerun_grpc_port: int = 9876
+    """Port of the served gRPC endpoint (0: any free port)."""
+    rerun_web_port: int = 9090
+    """Port of the served web viewer (0: serve no web viewer, only gRPC)."""
     rerun_queue: int = 256
     """Messages waiting for Rerun before new ones are dropped from the view (never from the MCAP)."""
+    blueprint: tuple[str, ...] = ("simulator", "logger")
+    """Sections of the Rerun layout: services whose services/<name>/view.py adds panels (or module:function)."""
+    jpeg_quality: int = 90
+    """Quality of the colour images in the .rrd (JPEG, 1-100; the MCAP keeps them raw)."""
+    rrd_images: Literal["compressed", "raw"] = "compressed"
+    """Images in the Rerun view: JPEG colour and 16-bit millimetre PNG depth, or the raw pixels (about 15x larger)."""
 
     def validate(self) -> None:
         for name in ("rotate_mb", "rotate_s", "chunk_mb", "queue_mb"):
@@ -66,6 +77,12 @@ class LoggerConfig:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
         if not 0 < self.flush_ms <= 10_000:
             raise ValueError(f"flush_ms: must be in (0, 10000], got {self.flush_ms}")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality: must be in [1, 100], got {self.jpeg_quality}")
+        for name in ("rerun_grpc_port", "rerun_web_port"):
+            if not 0 <= getattr(self, name) <= 65535:
+                raise ValueError(f"{name}: must be a port in [0, 65535], got {getattr(self, name)}")
+        blueprint.load_sections(self.blueprint)
         if self.chunk_mb <= 0:
             raise ValueError(f"chunk_mb: must be > 0, got {self.chunk_mb}")
 
@@ -152,9 +169,13 @@ class LoggerService(Service):
         if self._rerun is None and (c.rrd or c.rerun_connect or c.rerun_serve):
             first = self._recorder.files[0]
             self._rrd_path = str(first.with_suffix(".rrd")) if c.rrd else ""
-            self._rerun = RerunStreamer(connect=c.rerun_connect, serve=c.rerun_serve, rrd_path=self._rrd_path)
-            if self._rerun.serve_url:
-                self.log.info("rerun: serving at %s", self._rerun.serve_url)
+            self._rerun = RerunStreamer(connect=c.rerun_connect, serve=c.rerun_serve, grpc_port=c.rerun_grpc_port,
+                                        web_port=c.rerun_web_port, rrd_path=self._rrd_path, sections=c.blueprint,
+                                        jpeg_quality=c.jpeg_quality, compress_images=c.rrd_images == "compressed")
+            if self._rerun.web_url:
+                self.log.info("rerun: open %s in a browser (add &renderer=webgl without a GPU)", self._rerun.web_url)
+            elif self._rerun.serve_url:
+                self.log.info("rerun: serving at %s (rerun --connect %s)", self._rerun.serve_url, self._rerun.serve_url)
 
     def _stop_recording(self) -> None:
         with self._rec_lock:

@@ -72,5 +72,5 @@ def test_default_system_records_a_dressing_episode(tmp_path):
     for chunk in RrdReader(rrds[0]).stream():
         rows[chunk.entity_path] += chunk.num_rows
     for entity in ("/sim-0/camera/kinect/depth", "/sim-0/camera/kinect/rgb", "/sim-0/markers",
-                   "/sim-0/topology/collar_head/writhe", "/sim-0/tf/mannequin"):
+                   "/sim-0/topology/collar_head", "/sim-0/tf/mannequin"):
         assert rows[entity] > 0, entity

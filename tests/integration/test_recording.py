@@ -81,7 +81,7 @@ def test_launched_logger_records_every_message_and_rerun_entities(tmp_path):
     for chunk in RrdReader(state.rrd_path).stream():
         rows[chunk.entity_path] += chunk.num_rows
     assert rows["/client-0/camera/kinect/depth"] > 0
-    assert rows["/logger-0/status/received"] > 0
+    assert rows["/logger-0/status"] > 0
     depth_chunks = [c for c in RrdReader(state.rrd_path).stream() if c.entity_path == "/client-0/camera/kinect/depth"]
     cols = {f.name for f in depth_chunks[0].to_record_batch().schema}
     assert any("DepthImage:meter" in c for c in cols), cols

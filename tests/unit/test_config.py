@@ -75,9 +75,14 @@ def test_system_file_replicas_instances_and_service_config():
         parse_system({"sytem": {}})
 
 
-def test_embedded_default_system_loads():
+def test_embedded_system_files_load():
     s = load_system(default_system_path())
-    assert {e.name for e in s.services} >= {"logger", "synth"}
+    assert {e.name for e in s.services} == {"logger", "simulator"}  # the real system only: no test traffic
+    for path in default_system_path().parent.glob("*.toml"):
+        system = load_system(path)
+        for entry in system.services:
+            if entry.name == "logger":
+                service_config(LoggerConfig, system, "logger")  # every blueprint section loads
 
 
 def test_bad_toml_is_one_clear_error(tmp_path):

@@ -111,8 +111,8 @@ def test_rerun_streamer_writes_expected_entities(tmp_path):
     for chunk in RrdReader(rrd).stream():
         rows[chunk.entity_path] += chunk.num_rows
     for entity in ("/synth-0/camera/kinect/depth", "/synth-0/camera/kinect/rgb", "/synth-0/points",
-                   "/synth-0/tf/camera", "/synth-0/tf/sphere", "/synth-0/camera/kinect/info",
-                   "/synth-0/scalars/sin", "/synth-0/status/received"):
+                   "/synth-0/tf/camera", "/synth-0/tf/sphere", "/synth-0/camera/kinect",
+                   "/synth-0/scalars", "/synth-0/status"):
         assert rows[entity] >= 1, entity
 
 

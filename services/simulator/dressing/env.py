@@ -16,7 +16,7 @@ is released, as a real gripper would lose it) and "warnings" (MuJoCo warning cou
 Each reward term is one `_reward_<name>` method, weighted by `params.reward_weights.<name>`.
 The episode ends (State.done) at `params.episode_s`, in a rollout as in step-wise use.
 The spec (`spec()`) is what the simulator service knows of this world: 14 continuous joint
-targets, the observations above, the camera/markers/joints/tf/topology streams (streams.py),
+targets, the observations above, the camera/markers/joints/tf/topology/scene/reward streams (streams.py),
 the topology and joint-angle series and the success metrics of a rollout's result, a scripted
 demonstration.
 """
@@ -286,7 +286,7 @@ class DressingWorld:
         return m
 
     def stream_messages(self, frame: sensors.SensorFrame) -> Iterable[tuple[str, Message]]:
-        """The messages of one sensor frame (camera, markers, joints, tf, topology), by topic."""
+        """The messages of one sensor frame (camera, markers, joints, tf, topology, scene, reward), by topic."""
         return streams.messages(frame)
 
     def demonstration(self, params: DressingParams | None = None) -> np.ndarray:
@@ -306,9 +306,9 @@ class DressingWorld:
         return bool((edge_length[edges] > setup.slip_length[edges]).any())
 
     def sensor_frame(self, state: State) -> sensors.SensorFrame:
-        """Camera (when params.render), markers (with the params' noise), joints and tf at `state`."""
+        """Camera (when params.render), markers (with the params' noise), joints, tf, 3D scene and reward at `state`."""
         rng = np.random.default_rng([int(state.info["seed"]), int(state.step), 7])
-        return self._setup.sensors.frame(state.data, state.sim_time_ns, rng)
+        return self._setup.sensors.frame(state.data, state.sim_time_ns, rng, reward=state.reward, rewards=state.rewards)
 
     def grasp(self, state: State, side: str, vertex: int | None) -> State:
         """`state` with gripper `side` holding cloth vertex `vertex` (None releases), effective from the next step.

@@ -1,11 +1,15 @@
-"""Sensors: physics data in -> a SensorFrame (Kinect-v2-like RGB-D, segmentation, mocap markers, joints, tf) out.
+"""Sensors: physics data in -> a SensorFrame (Kinect-v2-like RGB-D, segmentation, mocap markers, joints, tf, 3D scene, reward) out.
 
 The camera renders with MuJoCo's EGL backend (the simulator package chooses it before mujoco
 is imported, unless the process already chose a backend). One `mujoco.Renderer` per model is
 created on first use and reused for every frame (a new renderer per frame is ~10x slower).
 Depth is in metres along the optical axis; pixels outside the Kinect v2 range, background and
 dropped pixels are 0 (invalid). Noise is drawn from the generator passed in, so a frame is a
-pure function of (physics data, stamp, generator state).
+pure function of (physics data, stamp, generator state), but for one thing: its 3D scene holds
+the static entities only at the first frame of an episode (a stamp not after the previous
+frame's) and at the first frame in each later STATIC_SCENE_EVERY_NS window, so that a viewer
+that joins late gets them; the cloth's mesh is in every frame. Each body's geoms are posed in
+the body's own tf frame (the world's in "world"), so every static entity's frame is on ``tf``.
 """
 
 from __future__ import annotations
@@ -13,17 +17,27 @@ from __future__ import annotations
 import collections
 import dataclasses
 import math
+from collections.abc import Mapping
 
 import mujoco
 import numpy as np
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
 from common import transforms
+from common.messages import convert
+from services.simulator import scene_export
 from services.simulator.dressing import constants as c
 from services.simulator.dressing import task
 
 FRAME_WORLD = "world"
 FRAME_CAMERA_OPTICAL = f"{c.CAMERA}_optical"
 """camera optical frame (x right, y down, z forward: the CameraCalibration frame_id)"""
+STATIC_BODIES = (c.MANNEQUIN, c.ROBOT)
+"""bodies fixed to the world, each a static tf frame below the world frame"""
+CLOTH_ENTITY = "cloth"
+"""SceneEntity id of the cloth's mesh"""
+STATIC_SCENE_EVERY_NS = 2_000_000_000
+"""the static scene is repeated once in every window of this much simulation time, nanoseconds"""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,6 +84,12 @@ class SensorFrame:
     """(14,) radians / second"""
     tf: tuple[transforms.FrameEdge, ...]
     """frame tree edges (parent -> child, p_parent = R p_child + t), world first"""
+    scene: SceneUpdate
+    """the cloth's mesh, and the static entities when due (module docstring); read-only"""
+    reward: float
+    """weighted reward of the step that led here (0 after reset)"""
+    rewards: Mapping[str, float]
+    """unweighted reward terms of that step, keyed like the reward weights"""
 
 
 _RENDERERS: "collections.OrderedDict[int, tuple[mujoco.MjModel, mujoco.Renderer]]" = collections.OrderedDict()
@@ -133,6 +153,13 @@ class Sensors:
         robot_root = m.body(c.ROBOT).id
         self.tree_bodies = [b for b in range(1, m.nbody) if m.body_rootid[b] == robot_root and b != robot_root]
         self.static_edges = self._static_edges()
+        self.body_frames: dict[int, str] = {0: FRAME_WORLD, **{m.body(n).id: n for n in STATIC_BODIES},
+                                            **{b: m.body(b).name for b in self.tree_bodies}}
+        """body id -> its tf frame (the frames of tf_edges); bodies not here have no geoms"""
+        self.flex_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_FLEX, c.FLEX) if m.nflex else None
+        # Built once and re-stamped when due: building takes about 20 ms, a copy well under 1 ms.
+        self.static_scene = scene_export.static_scene(m, stamp_ns=0, body_frame=self.body_frames.get)
+        self._last_scene_ns: int | None = None
 
     def _static_edges(self) -> list[transforms.FrameEdge]:
         m = self.model
@@ -140,7 +167,7 @@ class Sensors:
         mujoco.mj_kinematics(m, d)
         mujoco.mj_camlight(m, d)
         edges = []
-        for body in (c.MANNEQUIN, c.ROBOT):
+        for body in STATIC_BODIES:
             b = m.body(body).id
             edges.append(
                 transforms.FrameEdge(
@@ -192,6 +219,19 @@ class Sensors:
             )
         return tuple(out)
 
+    def scene(self, data: mujoco.MjData, stamp_ns: int) -> SceneUpdate:
+        """The cloth's mesh at `stamp_ns`, after the static entities when they are due (module docstring)."""
+        last, self._last_scene_ns = self._last_scene_ns, stamp_ns
+        update = SceneUpdate()
+        if last is None or stamp_ns <= last or stamp_ns // STATIC_SCENE_EVERY_NS != last // STATIC_SCENE_EVERY_NS:
+            update.CopyFrom(self.static_scene)
+            for entity in update.entities:
+                convert.set_stamp(entity, stamp_ns)
+        if self.flex_id is not None:
+            update.entities.append(scene_export.flex_mesh_entity(self.model, data, self.flex_id, stamp_ns=stamp_ns,
+                                                                 entity_id=CLOTH_ENTITY, frame_id=FRAME_WORLD))
+        return update
+
     def render(self, data: mujoco.MjData, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """(rgb, depth, segmentation) images of the Kinect; depth noise and invalid pixels applied."""
         r = renderer_for(self.render_model)
@@ -238,8 +278,9 @@ class Sensors:
             pts[rng.random(len(pts)) < self.params.marker_dropout] = np.nan
         return pts
 
-    def frame(self, data: mujoco.MjData, stamp_ns: int, rng: np.random.Generator) -> SensorFrame:
-        """The sensor frame at `stamp_ns` (images only when params.render)."""
+    def frame(self, data: mujoco.MjData, stamp_ns: int, rng: np.random.Generator, *, reward: float,
+              rewards: Mapping[str, float]) -> SensorFrame:
+        """The sensor frame at `stamp_ns` (images only when params.render), with the reward of the step that led here."""
         rgb = depth = seg = None
         if self.params.render:
             rgb, depth, seg = self.render(data, rng)
@@ -256,4 +297,7 @@ class Sensors:
             joint_positions=q,
             joint_velocities=qd,
             tf=self.tf_edges(data, stamp_ns),
+            scene=self.scene(data, int(stamp_ns)),
+            reward=float(reward),
+            rewards=rewards,
         )

@@ -1,9 +1,12 @@
-"""Dressing sensor frame in -> its messages out, by topic: Kinect RGB-D + calibration, markers, joints, tf, topology.
+"""Dressing sensor frame in -> its messages out, by topic: Kinect RGB-D + calibration, markers, joints, tf, topology,
+3D scene, reward.
 
 Images and calibration are Foxglove schemas (RawImage ``rgb8`` and ``32FC1`` metres, 0 = invalid;
-CameraCalibration), joints ``foxglove.JointStates``, the frame tree ``foxglove.FrameTransforms``;
-markers and the 12 topology coordinates are Valet messages. Every message carries the frame's
-simulation time.
+CameraCalibration), joints ``foxglove.JointStates``, the frame tree ``foxglove.FrameTransforms``,
+the scene ``foxglove.SceneUpdate`` (the cloth every frame, the static bodies at an episode's
+first frame and every 2 s of simulation time after: sensors.py); markers, the 12 topology
+coordinates and the reward (``valet.Scalars``: "total" and each unweighted term) are Valet
+messages. Every message carries the frame's simulation time.
 """
 
 from __future__ import annotations
@@ -15,11 +18,12 @@ from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.JointStates_pb2 import JointStates
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.message import Message
 
 from common import topology
 from common.keys import Topic
-from common.messages import convert, sim_pb2
+from common.messages import convert, core_pb2, sim_pb2
 from services.simulator.dressing.sensors import SensorFrame
 from services.simulator.world import StreamSpec
 
@@ -31,6 +35,8 @@ STREAMS = (
     StreamSpec(Topic.JOINTS, JointStates),
     StreamSpec(Topic.TF, FrameTransforms),
     StreamSpec(Topic.TOPOLOGY, sim_pb2.TopologyState),
+    StreamSpec(Topic.SCENE, SceneUpdate),
+    StreamSpec(Topic.REWARD, core_pb2.Scalars),
 )
 """what a rendered dressing rollout publishes"""
 
@@ -65,6 +71,8 @@ def messages(f: SensorFrame) -> Iterator[tuple[str, Message]]:
         w, x, y, z = (float(v) for v in e.quaternion_wxyz)
         ft.rotation.w, ft.rotation.x, ft.rotation.y, ft.rotation.z = w, x, y, z
     yield Topic.TF, tf
+    yield Topic.SCENE, f.scene
+    yield Topic.REWARD, core_pb2.Scalars(stamp_ns=t, values={"total": f.reward, **f.rewards})
     if visible.all():
         pose = topology.pose_vector(mk)
         yield Topic.TOPOLOGY, sim_pb2.TopologyState(stamp_ns=t, names=list(topology.POSE_NAMES), values=pose.tolist())

@@ -1,0 +1,147 @@
+"""The Rerun view on real .rrd files: timelines, compressed images, frames, scene shapes, layout."""
+
+import cv2
+import numpy as np
+import pytest
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+from common import keys
+from common.messages import convert, core_pb2, sim_pb2
+from services.logger import blueprint
+from services.logger.rerun_view import RerunStreamer, depth_png
+from tests import rrd_tools
+
+SIM = lambda topic: keys.stream("simulator", "sim-0", topic)  # noqa: E731
+WALL_NS = 1_765_000_000 * 10**9  # a wall-clock time (2025)
+K = np.array([[300.0, 0, 255.5], [0, 300.0, 211.5], [0, 0, 1]])
+
+
+def _frame_messages(t_ns: int, rng: np.random.Generator):
+    depth = rng.uniform(0.5, 4.5, (424, 512)).astype(np.float32)
+    depth[:10] = 0.0
+    rgb = np.zeros((424, 512, 3), np.uint8)
+    rgb[:, :256] = (200, 30, 30)
+    yield SIM(keys.Topic.CAMERA_DEPTH), convert.image_message(depth, encoding="32FC1", frame_id="kinect_optical", stamp_ns=t_ns)
+    yield SIM(keys.Topic.CAMERA_RGB), convert.image_message(rgb, encoding="rgb8", frame_id="kinect_optical", stamp_ns=t_ns)
+    yield SIM(keys.Topic.CAMERA_INFO), convert.calibration(K, 512, 424, frame_id="kinect_optical", stamp_ns=t_ns)
+    tf = FrameTransforms()
+    for parent, child, x in (("world", "kinect", 2.0), ("kinect", "kinect_optical", 0.0), ("world", "link", t_ns * 1e-9)):
+        ft = tf.transforms.add(parent_frame_id=parent, child_frame_id=child)
+        convert.set_stamp(ft, t_ns)
+        ft.translation.x, ft.rotation.w = x, 1.0
+    yield SIM(keys.Topic.TF), tf
+    yield SIM(keys.Topic.TOPOLOGY), sim_pb2.TopologyState(stamp_ns=t_ns, names=["collar_head/writhe", "collar_head/center_body"],
+                                                          values=[0.1, 0.2])
+    yield SIM(keys.Topic.REWARD), core_pb2.Scalars(stamp_ns=t_ns, values={"total": 1.0})
+    scene = SceneUpdate()
+    box = scene.entities.add(id="link", frame_id="link")
+    convert.set_stamp(box, t_ns)
+    cube = box.cubes.add()
+    cube.size.x, cube.size.y, cube.size.z, cube.color.a = 0.1, 0.2, 0.3, 1.0
+    cloth = scene.entities.add(id="cloth", frame_id="world")
+    convert.set_stamp(cloth, t_ns)
+    tri = cloth.triangles.add()
+    for i in range(4):
+        p = tri.points.add()
+        p.x, p.y, p.z = float(i % 2), float(i // 2), t_ns * 1e-9
+    tri.indices.extend([0, 1, 2, 1, 3, 2])
+    tri.color.b, tri.color.a = 1.0, 1.0
+    yield SIM(keys.Topic.SCENE), scene
+
+
+def _record(path, frames=3, sections=("simulator", "logger")):
+    view = RerunStreamer(rrd_path=str(path), sections=sections)
+    rng = np.random.default_rng(0)
+    sent = []
+    for i in range(frames):
+        t = i * 100_000_000
+        for key, msg in _frame_messages(t, rng):
+            view.log(key, msg, log_time_ns=WALL_NS + t)
+            sent.append((key, msg))
+        view.log(keys.status("simulator", "sim-0"), core_pb2.Status(stamp_ns=WALL_NS + t, received=i), log_time_ns=WALL_NS + t)
+    view.close()
+    return view, sent
+
+
+def test_timelines_keep_simulation_and_wall_clock_apart(tmp_path):
+    _record(tmp_path / "v.rrd")
+    rec = rrd_tools.read(tmp_path / "v.rrd")
+    status = [e for e in rec.rows if e.startswith("/sim-0/status")]
+    assert status and all("sim_time" not in rec.columns[e] and "log_time" in rec.columns[e] for e in status)
+    sim_times = [t for e in rec.times for t in rec.times[e].get("sim_time", [])]
+    assert sim_times and max(sim_times) == np.timedelta64(200_000_000, "ns")  # the last frame's stamp, no wall clock
+    assert "sim_time" in rec.times["/sim-0/camera/kinect/depth"] and "log_time" in rec.times["/sim-0/camera/kinect/depth"]
+    assert set(rec.timeline) == {"sim_time"}  # every layout sent opens on simulation time
+
+
+def test_images_are_jpeg_and_lossless_millimetre_png(tmp_path):
+    _, sent = _record(tmp_path / "v.rrd", frames=1)
+    rec = rrd_tools.read(tmp_path / "v.rrd", values=("EncodedDepthImage:blob", "EncodedDepthImage:meter", "EncodedImage:blob",
+                                                      "EncodedImage:media_type"))
+    depth_in = convert.image_array(dict(sent)[SIM(keys.Topic.CAMERA_DEPTH)])
+    d = rec.values["/sim-0/camera/kinect/depth"]
+    png = cv2.imdecode(np.frombuffer(rrd_tools.blob(d["EncodedDepthImage:blob"][0]), np.uint8), cv2.IMREAD_UNCHANGED)
+    assert png.dtype == np.uint16 and d["EncodedDepthImage:meter"] == [[1000.0]]
+    assert np.array_equal(png, np.rint(depth_in * 1000).astype(np.uint16))  # exact at 1 mm; 0 stays invalid
+    c = rec.values["/sim-0/camera/kinect/rgb"]
+    assert c["EncodedImage:media_type"] == [["image/jpeg"]]
+    jpg = cv2.imdecode(np.frombuffer(rrd_tools.blob(c["EncodedImage:blob"][0]), np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+    rgb_in = convert.image_array(dict(sent)[SIM(keys.Topic.CAMERA_RGB)])
+    assert np.abs(jpg.astype(int) - rgb_in).mean() < 2.0
+    assert len(rrd_tools.blob(c["EncodedImage:blob"][0])) < rgb_in.nbytes / 20
+
+
+def test_depth_png_clears_what_a_millimetre_png_cannot_hold():
+    d = np.array([[np.nan, -1.0, 0.0, 0.0004, 1.2344, 65.5, 70.0]], np.float32)
+    out = cv2.imdecode(np.frombuffer(depth_png(d, 1.0), np.uint8), cv2.IMREAD_UNCHANGED)
+    assert out.tolist() == [[0, 0, 0, 0, 1234, 65500, 0]]
+
+
+def test_frames_put_images_under_their_pinhole_and_shapes_in_their_frames(tmp_path):
+    _record(tmp_path / "v.rrd", frames=3)
+    rec = rrd_tools.read(tmp_path / "v.rrd", values=("Pinhole:parent_frame", "Pinhole:child_frame", "CoordinateFrame:frame",
+                                                      "Transform3D:parent_frame", "Transform3D:child_frame", "Mesh3D:triangle_indices",
+                                                      "Mesh3D:vertex_positions"))
+    cam = rec.values["/sim-0/camera/kinect"]
+    assert cam["Pinhole:parent_frame"] == [["sim-0/kinect_optical"]] and cam["Pinhole:child_frame"] == [["sim-0/kinect_optical/image"]]
+    assert rec.rows["/sim-0/camera/kinect"] == 1  # an unchanged calibration is logged once
+    for img in ("rgb", "depth"):
+        assert rec.values[f"/sim-0/camera/kinect/{img}"]["CoordinateFrame:frame"] == [["sim-0/kinect_optical/image"]]
+    assert rec.values["/sim-0/tf/link"]["Transform3D:child_frame"] == [["sim-0/link"]] * 3  # moving: every frame
+    assert rec.rows["/sim-0/tf/kinect"] == 1  # static: once
+    assert rec.values["/sim-0/scene/link/boxes"]["CoordinateFrame:frame"] == [["sim-0/link"]]
+    assert rec.rows["/sim-0/scene/link/boxes"] == 2  # one CoordinateFrame, one Boxes3D: unchanged content is not re-sent
+    mesh = rec.values["/sim-0/scene/cloth/mesh"]
+    assert len(mesh["Mesh3D:vertex_positions"]) == 3
+    assert [x for x in mesh["Mesh3D:triangle_indices"] if x is not None] == [[[0, 1, 2], [1, 3, 2]]]  # faces sent once
+
+
+def test_layout_names_only_logged_entities_and_every_topology(tmp_path):
+    view, _ = _record(tmp_path / "v.rrd", frames=2)
+    rec = rrd_tools.read(tmp_path / "v.rrd")
+    assert rrd_tools.unresolved(rec) == []
+    assert "/sim-0/topology/collar_head" in rec.origins and "/sim-0/reward" in rec.origins
+    assert rec.rows["/sim-0/topology/collar_head"] == 2 + 1  # one batch of named series per frame (+ their names)
+    assert {"sim-0: dressing scene", "service status", "sim-0: scene", "kinect RGB", "kinect depth", "topology: collar_head"} <= set(rec.names)
+    assert not any(n.startswith("/") or n.startswith("...") for n in rec.names)
+    assert view.blueprints_sent == 1  # frames 100 ms apart never settle: the whole layout goes out at close
+
+
+def test_no_section_no_layout_and_bad_sections_are_config_errors(tmp_path):
+    view, _ = _record(tmp_path / "v.rrd", frames=1, sections=())
+    assert view.blueprints_sent == 0 and rrd_tools.read(tmp_path / "v.rrd").origins == []
+    with pytest.raises(ValueError, match="blueprint section 'nosuch'"):
+        blueprint.load_sections(("nosuch",))
+
+
+def test_index_questions_make_the_signature():
+    idx = blueprint.EntityIndex()
+    idx.add("sim-0/camera/kinect/rgb", "image")
+    idx.add("sim-0/topology/a/writhe", "scalar")
+    idx.add("sim-0/status/received", "scalar")
+    sig = blueprint.build(idx, blueprint.load_sections(("simulator", "logger"))).signature
+    idx.add("sim-0/status/errors", "scalar")  # nothing a section asks about changes
+    assert blueprint.build(idx, blueprint.load_sections(("simulator", "logger"))).signature == sig
+    idx.add("sim-0/topology/b/writhe", "scalar")
+    assert blueprint.build(idx, blueprint.load_sections(("simulator", "logger"))).signature != sig
