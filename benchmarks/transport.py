@@ -10,9 +10,10 @@
 3. Logger: a logger process records two 30 Hz 512x424 RGB-D cameras (rgb8 + 32FC1 each) and a
    1 kHz small-message stream for ``--seconds``; reports loss and the logger's CPU time per frame.
 4. The Rerun view's cost: a logger process records the dressing world's own camera frames (the
-   rendered demonstration's first ``--view-frames``, every stream of a frame) with the .rrd: raw images
-   without the scene (the view before the scene), JPEG + PNG-16 without and with the scene.
-   Goals: compressed images and the scene cost no more than raw images did; the scene adds <= 20%.
+   rendered demonstration's first ``--view-frames``, every stream of a frame) with the .rrd: the logger
+   of commit BEFORE_VIEW (run from a temporary git worktree: the view before the scene), today's logger
+   with raw images, then JPEG + PNG-16 without and with the scene. Goals: compressed images and the
+   scene cost no more than the view before them; the scene adds <= 20%.
    ``--view-only`` runs this table alone.
 """
 
@@ -182,11 +183,13 @@ def query_latency(n: int, endpoint: str) -> dict[str, float]:
     return {k: min(v) for k, v in out.items()}
 
 
-def _start_logger(endpoint: str, session: zenoh.Session, extra: list[str]) -> tuple[Path, subprocess.Popen]:
-    """A logger process recording into a fresh directory, once its liveliness token is up."""
+def _start_logger(endpoint: str, session: zenoh.Session, extra: list[str], *, tree: Path | None = None) -> tuple[Path, subprocess.Popen]:
+    """A logger process recording into a fresh directory, once its liveliness token is up (``tree``: the
+    checkout whose code it runs; default this one)."""
     tmp = Path(tempfile.mkdtemp(prefix="valet-bench-"))
     args = [sys.executable, "-m", "services.logger", "--connect", endpoint, "--output-dir", str(tmp), "--log-level", "warning"]
-    proc = subprocess.Popen(args + extra, cwd=tmp)
+    env = dict(os.environ, PYTHONPATH=str(tree or Path(__file__).resolve().parents[1]))
+    proc = subprocess.Popen(args + extra, cwd=tmp, env=env)
     token = keys.alive("logger", "logger-0")
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
@@ -264,8 +267,11 @@ def logger_load(seconds: float, endpoint: str, session: zenoh.Session, *, rrd: b
             proc.kill()
 
 
+BEFORE_VIEW = "5e23211"
+"""the last commit before the Rerun view's second round: its logger is the baseline ("today")"""
 VIEW_VARIANTS = {
-    "raw images, no scene (the .rrd before the scene)": (["--rrd-images", "raw"], False),
+    f"the logger of {BEFORE_VIEW} (raw images, no scene)": (None, False),
+    "raw images, no scene": (["--rrd-images", "raw"], False),
     "JPEG + PNG-16, no scene": ([], False),
     "JPEG + PNG-16 + scene": ([], True),
 }
@@ -289,10 +295,10 @@ def dressing_frames(n: int) -> list[list[tuple[str, str, bytes]]]:
     return frames
 
 
-def logger_view_cost(frames, endpoint: str, session: zenoh.Session, variant: str) -> float:
+def logger_view_cost(frames, endpoint: str, session: zenoh.Session, variant: str, before: Path) -> float:
     """Logger CPU (ms) per camera frame of the dressing world, with the .rrd, for one VIEW_VARIANTS entry."""
     extra, scene = VIEW_VARIANTS[variant]
-    tmp, proc = _start_logger(endpoint, session, extra)
+    tmp, proc = _start_logger(endpoint, session, extra or [], tree=before if extra is None else None)
     try:
         pubs = {}
         for frame in frames[:1]:
@@ -329,16 +335,22 @@ def view_table(endpoint: str, session: zenoh.Session, *, n_frames: int, rounds: 
     frames = dressing_frames(n_frames)
     names = list(VIEW_VARIANTS)
     cost: dict[str, list[float]] = {v: [] for v in names}
-    for r in range(rounds):
-        for v in names[r % len(names):] + names[: r % len(names)]:
-            cost[v].append(logger_view_cost(frames, endpoint, session, v))
-    base, full, noscene = (cost[names[0]], cost[names[2]], cost[names[1]])
+    repo = Path(__file__).resolve().parents[1]
+    before = Path(tempfile.mkdtemp(prefix="valet-before-")) / "tree"
+    subprocess.run(["git", "-C", str(repo), "worktree", "add", "--detach", str(before), BEFORE_VIEW], check=True, capture_output=True)
+    try:
+        for r in range(rounds):
+            for v in names[r % len(names):] + names[: r % len(names)]:
+                cost[v].append(logger_view_cost(frames, endpoint, session, v, before))
+    finally:
+        subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(before)], capture_output=True)
+    base, full, noscene = (cost[names[0]], cost[names[3]], cost[names[2]])
     print(f"\nLogger CPU per dressing camera frame, MCAP + .rrd ({len(frames)} frames at 30 Hz, {rounds} rounds, rotating order;"
           " median (range); ratio: median of the per-round ratios)")
-    print("\n| .rrd content | logger CPU per frame | ratio to raw images | goal |\n|---|---|---|---|")
+    print(f"\n| logger, .rrd content | logger CPU per frame | ratio to the logger of {BEFORE_VIEW} | goal |\n|---|---|---|---|")
     for v in names:
         ratios = [a / b for a, b in zip(cost[v], base)]
-        goal = {names[0]: "baseline", names[1]: "", names[2]: "<= 1.0x"}[v]
+        goal = {names[0]: "baseline", names[3]: "<= 1.0x"}.get(v, "")
         print(f"| {v} | {statistics.median(cost[v]):.2f} ms ({min(cost[v]):.2f}-{max(cost[v]):.2f}) | "
               f"{statistics.median(ratios):.2f}x ({min(ratios):.2f}-{max(ratios):.2f}) | {goal} |")
     scene = [a / b for a, b in zip(full, noscene)]

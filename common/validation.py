@@ -13,6 +13,15 @@ from common.errors import ValidationError
 _FLOATS = (FieldDescriptor.TYPE_DOUBLE, FieldDescriptor.TYPE_FLOAT)
 _HAS_FLOATS: dict[str, bool] = {}
 _HAS_FLOATS_BY_CLASS: dict[type, bool] = {}
+_FLAT: dict[str, tuple[str, ...] | None] = {}
+
+
+def _flat_floats(desc) -> tuple[str, ...] | None:
+    """The field names of a message type made only of singular floats (Point3, Vector3, Quaternion, Color), else None."""
+    if desc.full_name not in _FLAT:
+        flat = all(f.type in _FLOATS and not f.is_repeated for f in desc.fields) and bool(desc.fields)
+        _FLAT[desc.full_name] = tuple(f.name for f in desc.fields) if flat else None
+    return _FLAT[desc.full_name]
 
 
 def _has_floats(desc, seen: frozenset = frozenset()) -> bool:
@@ -56,6 +65,13 @@ def check_finite(msg: Message, *, path: str = "") -> None:
                     for k, v in value.items():
                         check_finite(v, path=f"{name}[{k!r}].")
             elif fd.is_repeated:
+                names = _flat_floats(fd.message_type)
+                if names is not None:  # a mesh's points: one array test (a call per point cost 13 ms per scene)
+                    vals = np.array([getattr(v, n) for v in value for n in names], dtype=np.float64)
+                    if np.isfinite(vals).all():
+                        continue
+                    i = int(np.flatnonzero(~np.isfinite(vals))[0]) // len(names)
+                    check_finite(value[i], path=f"{name}[{i}].")
                 for i, v in enumerate(value):
                     check_finite(v, path=f"{name}[{i}].")
             else:

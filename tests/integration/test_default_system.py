@@ -7,10 +7,11 @@ import tomllib
 
 import numpy as np
 from mcap.reader import make_reader
-from rerun.chunk import RrdReader
 
 from common import keys, messages, topology
 from deploy.launch import default_system_path
+from services.simulator.dressing.params import DressingParams
+from tests import rrd_tools
 from tests.integration.conftest import free_port
 
 
@@ -68,9 +69,20 @@ def test_default_system_records_a_dressing_episode(tmp_path):
     collar_head = topology.POSE_NAMES.index("collar_head/writhe")
     assert abs(poses[0, collar_head]) < 0.2 and poses[-1, collar_head] > 0.5  # the collar went over the head
 
-    rows = collections.Counter()
-    for chunk in RrdReader(rrds[0]).stream():
-        rows[chunk.entity_path] += chunk.num_rows
-    for entity in ("/sim-0/camera/kinect/depth", "/sim-0/camera/kinect/rgb", "/sim-0/markers",
-                   "/sim-0/topology/collar_head", "/sim-0/tf/mannequin"):
-        assert rows[entity] > 0, entity
+    # the view: the scene in 3D, images compressed under their pinhole, one time base per timeline, a layout that
+    # names only what was recorded
+    rec = rrd_tools.read(rrds[0])
+    for entity in ("/sim-0/camera/kinect/depth", "/sim-0/camera/kinect/rgb", "/sim-0/camera/kinect", "/sim-0/markers",
+                   "/sim-0/topology/collar_head", "/sim-0/tf/mannequin", "/sim-0/reward", "/sim-0/joints",
+                   "/sim-0/scene/cloth/mesh", "/sim-0/scene/world/boxes"):
+        assert rec.rows[entity] > 0, entity
+    assert "EncodedDepthImage:blob" in rec.columns["/sim-0/camera/kinect/depth"]
+    assert "EncodedImage:blob" in rec.columns["/sim-0/camera/kinect/rgb"]
+    assert rec.rows["/sim-0/scene/cloth/mesh"] >= n  # the cloth in every camera frame
+    end = np.timedelta64(int(351 * DressingParams().control_dt_s * 1e9), "ns")
+    sim_times = [t for e in rec.times for t in rec.times[e].get("sim_time", [])]
+    assert sim_times and min(sim_times) >= np.timedelta64(0, "ns") and max(sim_times) <= end  # no wall clock on sim_time
+    assert not any("sim_time" in rec.times[e] for e in rec.times if e.endswith("/status"))
+    assert rrd_tools.unresolved(rec) == [] and set(rec.timeline) == {"sim_time"}
+    assert {"sim-0: scene", "kinect RGB", "kinect depth", "topology: collar_head", "service status"} <= set(rec.names)
+    assert not any(e.startswith("/synth") for e in rec.rows)  # test traffic stays out of the main job
