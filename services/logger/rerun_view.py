@@ -101,9 +101,10 @@ class RerunStreamer:
             sinks.append(rr.FileSink(rrd_path))
         self.serve_url = ""
         self.web_url = ""
-        if serve:
-            self.serve_url = rr.serve_grpc(grpc_port=grpc_port or None, recording=self.rec)
-            sinks.append(rr.GrpcSink(self.serve_url))
+        if serve:  # a server sink beside the file: serve_grpc(recording=) would replace the file sink
+            server = rr.GrpcServerSink(bind_ip="127.0.0.1", port=grpc_port or 9876)
+            self.serve_url = server.uri
+            sinks.append(server)
             if web_port:
                 rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=self.serve_url)
                 self.web_url = f"http://127.0.0.1:{web_port}/?url={urllib.parse.quote(self.serve_url, safe='')}"

@@ -145,3 +145,37 @@ def test_index_questions_make_the_signature():
     assert blueprint.build(idx, blueprint.load_sections(("simulator", "logger"))).signature == sig
     idx.add("sim-0/topology/b/writhe", "scalar")
     assert blueprint.build(idx, blueprint.load_sections(("simulator", "logger"))).signature != sig
+
+
+def test_scene_primitives_become_rerun_shapes_in_their_poses():
+    from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+
+    from services.logger import rerun_scene
+
+    e = SceneEntity(id="body", frame_id="body")
+    c = e.cylinders.add()
+    c.size.x, c.size.y, c.size.z = 0.2, 0.2, 0.5
+    c.pose.position.z = 1.0
+    s = e.spheres.add()
+    s.size.x, s.size.y, s.size.z = 0.2, 0.4, 0.6
+    ln = e.lines.add(type=2)  # LINE_LIST: two segments
+    for x in range(4):
+        ln.points.add(x=float(x))
+    tri = e.triangles.add()
+    for xyz in ((0, 0, 0), (1, 0, 0), (0, 1, 0)):
+        p = tri.points.add()
+        p.x, p.y, p.z = xyz
+    tri.pose.position.x = 2.0
+    tri.pose.orientation.z, tri.pose.orientation.w = np.sin(np.pi / 4), np.cos(np.pi / 4)  # 90 degrees about z
+    tri.color.r, tri.color.a = 1.0, 1.0
+    e.texts.add()
+    out = rerun_scene.entity_shapes(e)
+    assert set(out.parts) == {"cylinders", "spheres", "lines"} and out.skipped == 1
+    np.testing.assert_allclose(out.mesh_vertices, [[2, 0, 0], [2, 1, 0], [1, 0, 0]], atol=1e-6)  # posed
+    assert out.mesh_faces.tolist() == [[0, 1, 2]] and out.mesh_colors.tolist() == [[255, 0, 0, 255]] * 3
+    bad = SceneEntity(id="bad")
+    t = bad.triangles.add(indices=[0, 1, 5])
+    for _ in range(3):
+        t.points.add()
+    with pytest.raises(ValueError, match="valid indices"):
+        rerun_scene.entity_shapes(bad)
