@@ -22,6 +22,17 @@ if [ ${#need[@]} -gt 0 ]; then
   fi
 fi
 
+# The browser test (tests/integration/test_browser_view.py) drives Debian's chromium through
+# Playwright; only the test extra wants it, and without it that test skips.
+if [ "$extra" = test ] && ! [ -x /usr/bin/chromium ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; } ||
+      echo "setup: apt-get install chromium failed: the browser test will be skipped" >&2
+  else
+    echo "setup: no /usr/bin/chromium and not root with apt: the browser test will be skipped (apt-get install chromium)" >&2
+  fi
+fi
+
 [ -x .venv/bin/python ] || "$py" -m venv .venv
 stamp=".venv/.valet-setup${extra:+-$extra}"
 want="$(cat pyproject.toml constraints.txt | sha256sum | cut -d' ' -f1)"

@@ -245,7 +245,9 @@ class LoggerService(Service):
             self._rerun_queue.put(_STOP, 0)
             if self._rerun_thread is not None:
                 self._rerun_thread.join(timeout=60)
-            self._rerun.close()
+            done = self._rerun.close()
+            if done:
+                self.log.info("rerun: %s", done)
         for p in self.files():
             self.log.info("wrote %s", p)
         if self._rrd_path:
