@@ -1,17 +1,16 @@
 """A launched system records everything: 10,000 small messages and 300 depth frames, MCAP and .rrd."""
 
-import collections
 import hashlib
 import time
 
 import numpy as np
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap.reader import make_reader
-from rerun.chunk import RrdReader
 
 from common import keys, messages
 from common.messages import core_pb2
 from common.transport import TransportConfig, open_session
+from tests import rrd_tools
 from tests.integration.conftest import free_port, launched, logger_state, logger_table, publisher, wait_alive, wait_until, write_system
 
 N_SMALL = 10_000
@@ -77,11 +76,7 @@ def test_launched_logger_records_every_message_and_rerun_entities(tmp_path):
     assert seen_small == sorted(seen_small)  # order kept on one key
     assert seen_depth == N_DEPTH
 
-    rows = collections.Counter()
-    for chunk in RrdReader(state.rrd_path).stream():
-        rows[chunk.entity_path] += chunk.num_rows
-    assert rows["/client-0/camera/kinect/depth"] > 0
-    assert rows["/logger-0/status"] > 0
-    depth_chunks = [c for c in RrdReader(state.rrd_path).stream() if c.entity_path == "/client-0/camera/kinect/depth"]
-    cols = {f.name for f in depth_chunks[0].to_record_batch().schema}
-    assert any("DepthImage:meter" in c for c in cols), cols
+    view = rrd_tools.read(state.rrd_path)
+    assert view.rows["/client-0/camera/kinect/depth"] > 0  # the view may drop frames under load; the MCAP may not
+    assert view.rows["/logger-0/status"] > 0
+    assert "EncodedDepthImage:meter" in view.columns["/client-0/camera/kinect/depth"]  # millimetre PNG, with its scale
