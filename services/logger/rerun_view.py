@@ -245,12 +245,12 @@ class RerunStreamer:
 
     def _log_foxglove_SceneUpdate(self, entity: str, inst: str, msg) -> None:
         for d in msg.deletions:
-            if d.type == 1:  # ALL
-                self.rec.log(entity, rr.Clear(recursive=True))
-                self._scene = {k: v for k, v in self._scene.items() if not k.startswith(entity + "/")}
-            else:
-                self.rec.log(f"{entity}/{_segment(d.id)}", rr.Clear(recursive=True))
-                self._scene.pop(f"{entity}/{_segment(d.id)}", None)
+            gone = entity if d.type == 1 else f"{entity}/{_segment(d.id)}"  # type 1: ALL
+            self.rec.log(gone, rr.Clear(recursive=True))
+            # a cleared entity is drawn whole again (its faces too), even if it comes back unchanged
+            for cache in (self._scene, self._mesh_faces):
+                for k in [k for k in cache if k == gone or k.startswith(gone + "/")]:
+                    del cache[k]
         for e in msg.entities:
             path = f"{entity}/{_segment(e.id)}"
             if not any(kv.key == "kind" and kv.value == "dynamic" for kv in e.metadata):  # changes every frame: no digest

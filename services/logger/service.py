@@ -18,7 +18,7 @@ from typing import Literal
 
 from google.protobuf.message import Message
 
-from common import keys, messages
+from common import keys
 from common.bus import Bus, RawSample
 from common.messages import core_pb2
 from common.inputs import BoundedQueue

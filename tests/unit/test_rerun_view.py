@@ -179,3 +179,19 @@ def test_scene_primitives_become_rerun_shapes_in_their_poses():
         t.points.add()
     with pytest.raises(ValueError, match="valid indices"):
         rerun_scene.entity_shapes(bad)
+
+
+def test_a_deleted_scene_entity_is_drawn_whole_when_it_returns(tmp_path):
+    from foxglove_schemas_protobuf.SceneEntityDeletion_pb2 import SceneEntityDeletion
+
+    view = RerunStreamer(rrd_path=str(tmp_path / "v.rrd"))
+    scene = dict(_frame_messages(0, np.random.default_rng(0)))[SIM(keys.Topic.SCENE)]
+    view.log(SIM(keys.Topic.SCENE), scene, log_time_ns=WALL_NS)
+    gone = SceneUpdate()
+    gone.deletions.add(type=SceneEntityDeletion.MATCHING_ID, id="cloth")
+    view.log(SIM(keys.Topic.SCENE), gone, log_time_ns=WALL_NS + 1)
+    view.log(SIM(keys.Topic.SCENE), scene, log_time_ns=WALL_NS + 2)
+    view.close()
+    rec = rrd_tools.read(tmp_path / "v.rrd", values=("Mesh3D:triangle_indices",))
+    faces = [x for x in rec.values["/sim-0/scene/cloth/mesh"]["Mesh3D:triangle_indices"] if x is not None]
+    assert len(faces) == 2  # before the deletion and after it: the faces again, not only the vertices
