@@ -49,6 +49,11 @@ class Topic:
     SCENE = "scene"
     REWARD = "reward"
     EPISODE = "episode"
+    CAMERA_PREFIX = "camera/kinect"  # the three camera streams above share it
+    # perception streams
+    CLOUD = "cloud"
+    FEATURES = "features"
+    MASK = "mask"
     # sample source (the synthetic sensor stream of the foundation)
     SCALARS = "scalars"
     POINTS = "points"
@@ -58,6 +63,7 @@ class Topic:
     STEP = "step"
     INFO = "info"
     CONTROL = "control"
+    CALIBRATE = "calibrate"
     PING = "ping"  # every service: answers its Status; the barrier of a stopping publisher
 
 
@@ -111,6 +117,14 @@ def any_alive(service: str | None = None, *, ns: str = DEFAULT_NAMESPACE) -> str
 def any_instance(service: str, topic: str, *, ns: str = DEFAULT_NAMESPACE) -> str:
     """Key expression for ``topic`` on every instance of ``service``."""
     return f"{_check('namespace', ns)}/{_check('service', service)}/*/{_check('topic', topic, multi=True)}"
+
+
+def any_instance_under(service: str, prefix: str, *, ns: str = DEFAULT_NAMESPACE) -> str:
+    """Key expression for every topic one segment below ``prefix`` on every instance of ``service``.
+
+    ``any_instance_under("simulator", Topic.CAMERA_PREFIX)``: the rgb, depth and info streams of every camera worker.
+    """
+    return f"{_check('namespace', ns)}/{_check('service', service)}/*/{_check('topic', prefix, multi=True)}/*"
 
 
 def everything(*, ns: str = DEFAULT_NAMESPACE) -> str:

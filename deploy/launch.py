@@ -235,14 +235,20 @@ class Launcher:
             c.backoff_s = min(c.backoff_s * 2, 10.0)
 
     def stop_all(self) -> None:
-        procs = [c for c in self.children if c.proc is not None and c.proc.poll() is None]
+        """SIGINT every service, the recorders last: what the others publish while they drain (perception's
+        last frames) still reaches the recording."""
+        running = [c for c in self.children if c.proc is not None and c.proc.poll() is None]
+        for wave in ([c for c in running if c.service != "logger"], [c for c in running if c.service == "logger"]):
+            self._stop(wave)
+
+    def _stop(self, procs: list[Child]) -> None:
+        deadline = time.monotonic() + self.grace_s
         for c in procs:
             c.state = "stopping"
             try:
                 c.proc.send_signal(signal.SIGINT)  # type: ignore[union-attr]
             except ProcessLookupError:
                 pass
-        deadline = time.monotonic() + self.grace_s
         for c in procs:
             try:
                 c.proc.wait(timeout=max(0.1, deadline - time.monotonic()))  # type: ignore[union-attr]

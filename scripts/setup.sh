@@ -33,6 +33,27 @@ if [ "$extra" = test ] && ! [ -x /usr/bin/chromium ]; then
   fi
 fi
 
+# The PCL comparison tests (tests/unit/test_descriptors_pcl.py) build tests/pcl/pcl_ref.cpp against
+# Debian's PCL 1.13: the runtime libraries, g++ and the small header-only packages come from apt here;
+# the PCL and FLANN headers are unpacked from their -dev .debs at build time (never installed: libpcl-dev
+# pulls ~420 packages, libflann-dev all of HDF5/MPI). Only the test extra wants it, else they skip.
+if [ "$extra" = test ]; then
+  pcl_pkgs=(libpcl-features1.13 libpcl-filters1.13 libpcl-search1.13 libpcl-kdtree1.13 libpcl-common1.13
+    g++ libeigen3-dev libboost-dev)
+  pcl_need=()
+  for p in "${pcl_pkgs[@]}"; do
+    [ "$(dpkg-query -W -f='${db:Status-Abbrev}' "$p" 2>/dev/null)" = "ii " ] || pcl_need+=("$p")
+  done
+  if [ ${#pcl_need[@]} -gt 0 ]; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+      { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${pcl_need[@]}" >/dev/null; } ||
+        echo "setup: apt-get install ${pcl_need[*]} failed: the PCL comparison tests will fail" >&2
+    else
+      echo "setup: not root with apt: the PCL comparison tests will be skipped (apt-get install ${pcl_need[*]})" >&2
+    fi
+  fi
+fi
+
 [ -x .venv/bin/python ] || "$py" -m venv .venv
 stamp=".venv/.valet-setup${extra:+-$extra}"
 want="$(cat pyproject.toml constraints.txt | sha256sum | cut -d' ' -f1)"

@@ -8,6 +8,8 @@ Entity paths mirror keys (``common.keys.entity_path``: ``sim-0/camera/kinect/dep
 - **Frames.** ``tf`` edges become Rerun's named transform frames (``<instance>/<frame_id>``); a
   message with a ``frame_id`` gets that frame (``CoordinateFrame``), so markers, clouds and scene
   shapes sit where the frame tree puts them; a tree's root (``sim-0/world``) is the 3D view's origin.
+  A frame its own instance does not publish is the one instance's that does (perception's cloud and
+  mask sit in their camera worker's frames).
 - **Cameras.** A ``CameraCalibration`` on ``.../kinect/info`` is the ``Pinhole`` of the camera
   entity ``.../kinect``, from the camera's optical frame to its image plane, and the images below it
   (``.../kinect/rgb``, ``.../kinect/depth``) lie on that plane: the frustum and the image show in 3D.
@@ -127,6 +129,7 @@ class RerunStreamer:
         self._pending_since_ns = 0
         self._now_ns = 0
         self._framed: set[str] = set()
+        self._frame_owners: dict[str, set[str]] = {}
         self._tf: dict[str, tuple] = {}
         self._pinholes: dict[str, tuple] = {}
         self._series: dict[str, list[str]] = {}
@@ -162,6 +165,20 @@ class RerunStreamer:
         self.rec.log(path, archetype, static=static)
         self.index.add(path, kind)
 
+    def _own(self, inst: str, *frame_ids: str) -> None:
+        for f in frame_ids:
+            if f:
+                self._frame_owners.setdefault(f, set()).add(inst)
+
+    def _named(self, inst: str, frame_id: str) -> str:
+        """Rerun's name of ``frame_id`` in a message of ``inst``: the instance's own frame, or, when the
+        instance publishes no such frame, that of the one instance whose tree holds it (perception's cloud
+        lies in its camera worker's optical frame)."""
+        owners = self._frame_owners.get(frame_id, ())
+        if inst in owners or len(owners) != 1:
+            return f"{inst}/{frame_id}"
+        return f"{next(iter(owners))}/{frame_id}"
+
     def _frame(self, path: str, frame: str) -> None:
         """Give entity ``path`` the named frame ``frame`` (once)."""
         if path in self._framed:
@@ -187,7 +204,7 @@ class RerunStreamer:
     # -- Foxglove schemas
     def _log_foxglove_RawImage(self, entity: str, inst: str, msg) -> None:
         if msg.frame_id:
-            self._frame(entity, f"{inst}/{msg.frame_id}/image")
+            self._frame(entity, f"{self._named(inst, msg.frame_id)}/image")
         arr = convert.image_array(msg)
         kind = _IMAGE_KINDS.get(msg.encoding)
         if not self.compress_images:
@@ -205,6 +222,11 @@ class RerunStreamer:
             if not ok:
                 raise ValueError("JPEG encoding failed")
             self._put(entity, rr.EncodedImage(contents=jpg.tobytes(), media_type="image/jpeg"), "image")
+        elif msg.encoding == "mono8":  # masks: a binary image is a few KB as PNG, 212 KB raw
+            ok, png = cv2.imencode(".png", arr, _PNG_FAST)
+            if not ok:
+                raise ValueError("PNG encoding failed")
+            self._put(entity, rr.EncodedImage(contents=png.tobytes(), media_type="image/png"), "image")
         else:
             self._put(entity, rr.Image(arr), "image")
 
@@ -216,6 +238,7 @@ class RerunStreamer:
         if self._pinholes.get(camera) == value:
             return
         self._pinholes[camera] = value
+        self._own(inst, msg.frame_id)
         frames = {}
         if msg.frame_id:
             frames = {"parent_frame": f"{inst}/{msg.frame_id}", "child_frame": f"{inst}/{msg.frame_id}/image"}
@@ -224,7 +247,7 @@ class RerunStreamer:
 
     def _log_foxglove_PointCloud(self, entity: str, inst: str, msg) -> None:
         if msg.frame_id:
-            self._frame(entity, f"{inst}/{msg.frame_id}")
+            self._frame(entity, self._named(inst, msg.frame_id))
         self._put(entity, rr.Points3D(convert.cloud_points(msg), radii=0.005), "points")
 
     def _log_foxglove_FrameTransforms(self, entity: str, inst: str, msg) -> None:
@@ -239,6 +262,7 @@ class RerunStreamer:
             if self._tf.get(path) == value:
                 continue
             self._tf[path] = value
+            self._own(inst, t.parent_frame_id, t.child_frame_id)
             self._put(path, rr.Transform3D.from_fields(translation=value[1:4], quaternion=value[4:],
                                                        parent_frame=f"{inst}/{t.parent_frame_id}",
                                                        child_frame=f"{inst}/{t.child_frame_id}"), "transform")
@@ -262,7 +286,7 @@ class RerunStreamer:
                     continue
                 self._scene[path] = digest
             shapes = rerun_scene.entity_shapes(e)
-            frame = f"{inst}/{e.frame_id}" if e.frame_id else ""
+            frame = self._named(inst, e.frame_id) if e.frame_id else ""
             for part, archetype in shapes.parts.items():
                 if frame:
                     self._frame(f"{path}/{part}", frame)
@@ -302,11 +326,26 @@ class RerunStreamer:
 
     def _log_valet_MarkerSet(self, entity: str, inst: str, msg) -> None:
         if msg.frame_id:
-            self._frame(entity, f"{inst}/{msg.frame_id}")
+            self._frame(entity, self._named(inst, msg.frame_id))
         pts = np.asarray(msg.positions, dtype=np.float64).reshape(-1, 3)
         vis = np.asarray(msg.visible, dtype=bool) if len(msg.visible) == len(pts) else np.ones(len(pts), bool)
         labels = [n for n, v in zip(msg.names, vis) if v] if len(msg.names) == len(pts) else None
         self._put(entity, rr.Points3D(pts[vis], labels=labels, radii=0.012, colors=[255, 200, 0], show_labels=False), "points")
+
+    def _log_valet_ClothFeatures(self, entity: str, inst: str, msg) -> None:
+        """The track box on the image plane of the camera it was seen by, the descriptors as bar charts,
+        point counts and per-stage timings as plots."""
+        if msg.frame_id:
+            self._frame(f"{entity}/box", f"{self._named(inst, msg.frame_id)}/image")
+        b = msg.box
+        self._put(f"{entity}/box", rr.Boxes2D(mins=[[b.x, b.y]], sizes=[[b.width, b.height]],
+                                             colors=[[0, 255, 0] if msg.tracking else [255, 80, 0]]), "boxes2d")
+        if len(msg.esf):
+            self._put(f"{entity}/esf", rr.BarChart(np.asarray(msg.esf, np.float32)), "barchart")
+        if len(msg.vfh):
+            self._put(f"{entity}/vfh", rr.BarChart(np.asarray(msg.vfh, np.float32)), "barchart")
+        self._scalars(f"{entity}/points", {"raw": msg.raw_points, "inliers": msg.inlier_points, "voxels": msg.points})
+        self._scalars(f"{entity}/timings_ms", dict(msg.timings_ms))
 
     # -- layout
     def update_blueprint(self, *, force: bool = False) -> bool:

@@ -48,13 +48,17 @@ def test_default_system_records_a_dressing_episode(tmp_path):
     assert len(mcaps) == 1 and len(rrds) == 1 and f"recorded: out/recordings/{mcaps[0].name}" in r.stdout
 
     sim = lambda topic: keys.stream("simulator", "sim-0", topic)  # noqa: E731
+    perc = lambda topic: keys.stream("perception", "perception-0", topic)  # noqa: E731
     counts = collections.Counter()
     poses = []
+    features = []
     with open(mcaps[0], "rb") as f:
         for schema, channel, msg in make_reader(f).iter_messages():
             counts[channel.topic] += 1
             if channel.topic == sim(keys.Topic.TOPOLOGY):
                 poses.append(messages.decode(msg.data, "application/protobuf;" + schema.name).values)
+            if channel.topic == perc(keys.Topic.FEATURES):
+                features.append(messages.decode(msg.data, "application/protobuf;" + schema.name))
             if channel.topic == sim(keys.Topic.CAMERA_DEPTH) and counts[channel.topic] == 1:
                 img = messages.decode(msg.data, "application/protobuf;" + schema.name)
                 depth = np.frombuffer(img.data, np.float32).reshape(img.height, img.width)
@@ -64,6 +68,13 @@ def test_default_system_records_a_dressing_episode(tmp_path):
     for topic in (keys.Topic.CAMERA_RGB, keys.Topic.CAMERA_INFO, keys.Topic.MARKERS, keys.Topic.JOINTS, keys.Topic.TF, keys.Topic.TOPOLOGY):
         assert counts[sim(topic)] == n, topic
     assert counts[sim(keys.Topic.EPISODE)] == 1
+    # perception: the T-shirt's cloud and its descriptors for every camera frame, with the frame's stamp
+    for topic in (keys.Topic.CLOUD, keys.Topic.FEATURES, keys.Topic.MASK):
+        assert counts[perc(topic)] == n, topic
+    assert len({f.stamp_ns for f in features}) == n
+    seen = [f for f in features if len(f.esf) == 640 and len(f.vfh) == 308]
+    assert len(seen) >= 0.95 * n, [f.empty_reason for f in features if not len(f.esf)][:5]
+    assert all(300 <= f.points <= 3000 for f in seen), sorted(f.points for f in seen)[:: max(1, len(seen) // 10)]
     assert (depth.shape == (424, 512)) and 0.3 < float(np.median(depth[depth > 0])) < 5.0
     poses = np.asarray(poses)
     collar_head = topology.POSE_NAMES.index("collar_head/writhe")
@@ -76,6 +87,9 @@ def test_default_system_records_a_dressing_episode(tmp_path):
                    "/sim-0/topology/collar_head", "/sim-0/tf/mannequin", "/sim-0/reward", "/sim-0/joints",
                    "/sim-0/scene/cloth/mesh", "/sim-0/scene/world/boxes"):
         assert rec.rows[entity] > 0, entity
+    for entity in ("/perception-0/mask", "/perception-0/cloud", "/perception-0/features/box", "/perception-0/features/esf",
+                   "/perception-0/features/vfh"):
+        assert rec.rows[entity] >= 0.95 * n, entity
     assert "EncodedDepthImage:blob" in rec.columns["/sim-0/camera/kinect/depth"]
     assert "EncodedImage:blob" in rec.columns["/sim-0/camera/kinect/rgb"]
     assert rec.rows["/sim-0/scene/cloth/mesh"] >= n  # the cloth in every camera frame
@@ -84,5 +98,6 @@ def test_default_system_records_a_dressing_episode(tmp_path):
     assert sim_times and min(sim_times) >= np.timedelta64(0, "ns") and max(sim_times) <= end  # no wall clock on sim_time
     assert not any("sim_time" in rec.times[e] for e in rec.times if e.endswith("/status"))
     assert rrd_tools.unresolved(rec) == [] and set(rec.timeline) == {"sim_time"}
-    assert {"sim-0: scene", "kinect RGB", "kinect depth", "topology: collar_head", "service status"} <= set(rec.names)
+    assert {"sim-0: scene", "kinect RGB", "kinect depth", "topology: collar_head", "service status",
+            "perception-0 mask", "sim-0 RGB and track box", "perception-0: T-shirt cloud", "ESF (640 bins)"} <= set(rec.names)
     assert not any(e.startswith("/synth") for e in rec.rows)  # test traffic stays out of the main job

@@ -77,7 +77,7 @@ def test_system_file_replicas_instances_and_service_config():
 
 def test_embedded_system_files_load():
     s = load_system(default_system_path())
-    assert {e.name for e in s.services} == {"logger", "simulator"}  # the real system only: no test traffic
+    assert {e.name for e in s.services} == {"logger", "simulator", "perception"}  # the real system only: no test traffic
     for path in default_system_path().parent.glob("*.toml"):
         system = load_system(path)
         for entry in system.services:
@@ -131,3 +131,19 @@ def test_replay_takes_the_common_transport_flags_and_fails_with_one_line(tmp_pat
         assert r.returncode == 1 and len(lines) == 1 and "is not a readable MCAP file" in lines[0], r.stderr
     r = replay(str(tmp_path / "x.mcap"), "--cfg", "no-colon")
     assert r.returncode == 2 and r.stderr.strip().splitlines() == ["valet replay: --cfg expects KEY:VALUE, got 'no-colon'"]
+
+
+def test_a_fixed_length_tuple_field_is_read_element_by_element():
+    from dataclasses import dataclass
+
+    from common.config import ConfigError, from_table
+
+    @dataclass(frozen=True)
+    class Ranged:
+        span: tuple[float, int] = (0.0, 1)
+
+    assert from_table(Ranged, {"span": [2, 3]}).span == (2.0, 3)
+    with pytest.raises(ConfigError, match=r"span\[1\]: expected an integer"):
+        from_table(Ranged, {"span": [2.0, 3.5]})
+    with pytest.raises(ConfigError, match="expected 2 values"):
+        from_table(Ranged, {"span": [1.0]})
