@@ -64,110 +64,189 @@ def voxel_grid(points: np.ndarray, *, leaf: float) -> np.ndarray:
     if len(pts) == 0:
         return np.zeros((0, 3), np.float32)
     inv = np.float32(1.0) / np.float32(leaf)
-    cell = np.floor(pts * inv).astype(np.int64)
-    lo = cell.min(axis=0)
-    span = cell.max(axis=0) - lo + 1
-    if int(np.prod(span)) > np.iinfo(np.int32).max:
+    linear, span = _voxel_keys(pts, inv)
+    if linear is None:
         # PCL warns and returns the input unchanged; a caller of this function wants to know.
         raise ValueError(f"voxel_grid: leaf {leaf} m is too small for a cloud spanning {span.tolist()} voxels")
-    ijk = cell - lo
-    linear = ijk[:, 0] + ijk[:, 1] * span[0] + ijk[:, 2] * (span[0] * span[1])
-    voxels, inverse, counts = np.unique(linear, return_inverse=True, return_counts=True)
-    out = np.empty((len(voxels), 3), np.float32)
-    for axis in range(3):
-        out[:, axis] = np.bincount(inverse, weights=pts[:, axis], minlength=len(voxels)) / counts
+    # numpy's sort (numba's is 4x slower here), then one numba pass over it: np.unique + np.bincount
+    # took 1.5 ms on 5,000 points here, 3x PCL.
+    return _voxel_centroids(pts, linear, np.argsort(linear))
+
+
+def _voxel_keys(pts: np.ndarray, inv: np.float32) -> tuple[np.ndarray | None, np.ndarray]:
+    cell, lo, hi = _voxel_cells(pts, inv)
+    span = hi - lo + 1
+    if int(np.prod(span)) > np.iinfo(np.int32).max:
+        return None, span
+    return _linear(cell, lo, span), span
+
+
+@numba.njit(cache=True)
+def _voxel_cells(pts, inv):
+    """floor(p * inv) per axis in float32, as PCL; and its min and max over the cloud (numpy's axis
+    reductions on an (N, 3) array took 0.45 ms of the stage's 1.1 ms here)."""
+    n = pts.shape[0]
+    cell = np.empty((n, 3), np.int64)
+    lo = np.full(3, np.iinfo(np.int64).max, np.int64)
+    hi = np.full(3, np.iinfo(np.int64).min, np.int64)
+    for i in range(n):
+        for a in range(3):
+            c = np.int64(np.floor(pts[i, a] * inv))
+            cell[i, a] = c
+            lo[a] = min(lo[a], c)
+            hi[a] = max(hi[a], c)
+    return cell, lo, hi
+
+
+@numba.njit(cache=True)
+def _linear(cell, lo, span):
+    n = cell.shape[0]
+    out = np.empty(n, np.int64)
+    for i in range(n):
+        out[i] = (cell[i, 0] - lo[0]) + (cell[i, 1] - lo[1]) * span[0] + (cell[i, 2] - lo[2]) * (span[0] * span[1])
     return out
 
+
+@numba.njit(cache=True)
+def _voxel_centroids(pts, linear, order):
+    n = len(order)
+    out = np.empty((n, 3), np.float32)
+    v = 0
+    i = 0
+    while i < n:
+        key = linear[order[i]]
+        sx = np.float32(0.0)
+        sy = np.float32(0.0)
+        sz = np.float32(0.0)
+        j = i
+        while j < n and linear[order[j]] == key:  # PCL's CentroidPoint: a float32 sum, then / count
+            sx += pts[order[j], 0]
+            sy += pts[order[j], 1]
+            sz += pts[order[j], 2]
+            j += 1
+        c = np.float32(j - i)
+        out[v, 0] = sx / c
+        out[v, 1] = sy / c
+        out[v, 2] = sz / c
+        v += 1
+        i = j
+    return out[:v].copy()
 
 def mean_knn_distance(points: np.ndarray, k: int) -> np.ndarray:
     """(N,) float32: each point's mean distance to its ``k`` nearest other points, summed as PCL sums it.
 
-    Exact k nearest neighbours on a uniform grid (numba) rather than scipy's cKDTree: on a
-    5,640-point cloth cloud from the simulator's camera, cKDTree's query of 21 neighbours took
-    31-45 ms here, the grid about 1/10 of that (``benchmarks/perception.py`` times both stages).
-    The cell edge is the median k-th neighbour distance of a sample (found with cKDTree), so a
-    point's 3x3x3 block usually holds its k neighbours; a point whose k-th candidate lies beyond
-    what the block guarantees widens its block until it does.
+    Exact k nearest neighbours on a uniform grid (numba) rather than a k-d tree: on a 5,640-point
+    cloth cloud from the simulator's camera, scipy's cKDTree took 31-45 ms for 21 neighbours here and
+    PCL's FLANN tree is as slow (``benchmarks/perception.py`` times both). The points of one cell share
+    their 3x3x3 block of candidates, gathered once into contiguous arrays, so the distances are one
+    vectorised loop per point; the cell edge is the 90th percentile of a sample's k-th neighbour
+    distance, so the block almost always holds a point's k neighbours with room to prove it (the
+    k-th distance is within the block's nearest face); a point where it does not widens its own
+    block until it does.
     """
     n = len(points)
     sample = points[:: max(1, n // 64)]
-    d_sample, _ = cKDTree(points).query(sample, k=k + 1, workers=1)
-    cell = float(np.median(d_sample[:, -1]))
+    d_sample, _ = cKDTree(points).query(sample, k=min(k + 1, n), workers=1)
+    cell = float(np.percentile(d_sample[:, -1], 90))
     lo = points.min(axis=0).astype(np.float64)
     span = points.max(axis=0).astype(np.float64) - lo
     # Keep the dense grid small (at most ~2M cells): a sparse cloud gets coarser cells, still exact.
     cell = max(cell, 1e-6, float(np.cbrt(np.prod(span + 1e-9) / 2e6)))
-    return _mean_knn_grid(points, k, lo, cell)
+    cells = np.minimum(((points - lo) * (1.0 / cell)).astype(np.int64), np.iinfo(np.int32).max)
+    dims = cells.max(axis=0) + 1
+    key = cells[:, 0] + dims[0] * (cells[:, 1] + dims[1] * cells[:, 2])
+    return _mean_knn_grid(points, k, lo, cell, cells, dims, key, np.argsort(key, kind="stable"))
 
 
 @numba.njit(cache=True)
-def _mean_knn_grid(points, k, lo, cell):
+def _gather(cx, cy, cz, ring, dims, start, sx, sy, sz, bx, by, bz):
+    """Copy the points of the cells within ``ring`` of (cx, cy, cz) into bx, by, bz; returns their count."""
+    m = 0
+    x0, x1 = max(cx - ring, 0), min(cx + ring, dims[0] - 1)
+    for zc in range(max(cz - ring, 0), min(cz + ring, dims[2] - 1) + 1):
+        for yc in range(max(cy - ring, 0), min(cy + ring, dims[1] - 1) + 1):
+            base = dims[0] * (yc + dims[1] * zc)
+            for j in range(start[base + x0], start[base + x1 + 1]):
+                bx[m] = sx[j]
+                by[m] = sy[j]
+                bz[m] = sz[j]
+                m += 1
+    return m
+
+
+@numba.njit(cache=True)
+def _guard(p, c, ring, dims, lo, cell):
+    """Distance from p to the nearest inner face of its block (inf when the block spans the whole grid)."""
+    g = np.inf
+    for a in range(3):
+        q = np.float64(p[a]) - lo[a]
+        if c[a] - ring > 0:
+            g = min(g, q - (c[a] - ring) * cell)
+        if c[a] + ring < dims[a] - 1:
+            g = min(g, (c[a] + ring + 1) * cell - q)
+    return g
+
+
+@numba.njit(cache=True)
+def _mean_knn_grid(points, k, lo, cell, cells, dims, key, order):
     n = points.shape[0]
-    inv = 1.0 / cell
-    ci = np.empty((n, 3), np.int64)
-    dims = np.zeros(3, np.int64)
-    for i in range(n):
-        for a in range(3):
-            c = int((points[i, a] - lo[a]) * inv)
-            ci[i, a] = c
-            if c + 1 > dims[a]:
-                dims[a] = c + 1
     ncell = dims[0] * dims[1] * dims[2]
-    key = ci[:, 0] + dims[0] * (ci[:, 1] + dims[1] * ci[:, 2])
-    order = np.argsort(key, kind="mergesort")
     start = np.zeros(ncell + 1, np.int64)
     for i in range(n):
         start[key[i] + 1] += 1
     for c in range(ncell):
         start[c + 1] += start[c]
-    sx = np.empty(n, np.float64)
-    sy = np.empty(n, np.float64)
-    sz = np.empty(n, np.float64)
+    sx = np.empty(n, np.float32)
+    sy = np.empty(n, np.float32)
+    sz = np.empty(n, np.float32)
     for j in range(n):
         sx[j] = points[order[j], 0]
         sy[j] = points[order[j], 1]
         sz[j] = points[order[j], 2]
     out = np.empty(n, np.float32)
-    buf = np.empty(n, np.float32)
-    gx0 = np.empty(3, np.int64)
-    gx1 = np.empty(3, np.int64)
-    for i in range(n):
-        px = np.float64(points[i, 0])
-        py = np.float64(points[i, 1])
-        pz = np.float64(points[i, 2])
-        ring = 1
-        while True:
-            for a in range(3):
-                gx0[a] = max(ci[i, a] - ring, 0)
-                gx1[a] = min(ci[i, a] + ring, dims[a] - 1)
-            m = 0
-            for cz in range(gx0[2], gx1[2] + 1):
-                for cy in range(gx0[1], gx1[1] + 1):
-                    base = dims[0] * (cy + dims[1] * cz)
-                    for j in range(start[base + gx0[0]], start[base + gx1[0] + 1]):
-                        dx = sx[j] - px
-                        dy = sy[j] - py
-                        dz = sz[j] - pz
-                        buf[m] = np.float32(dx * dx + dy * dy + dz * dz)  # FLANN's float32 squared distance
-                        m += 1
-            # The block holds every point within `guard` of p: the distance to its nearest inner face.
-            guard = 1e300
-            for a in range(3):
-                q = np.float64(points[i, a]) - lo[a]
-                if gx0[a] > 0:
-                    guard = min(guard, q - gx0[a] * cell)
-                if gx1[a] < dims[a] - 1:
-                    guard = min(guard, (gx1[a] + 1) * cell - q)
-            if m >= k + 1:
-                kth = _select(buf, m, k)  # buf[:k + 1] now holds the k + 1 smallest
-                if kth <= guard * guard or guard == 1e300:
-                    # The point itself (0) is among them and adds nothing: PCL's sum over k = 1..k.
-                    total = 0.0
-                    for t in range(k + 1):
-                        total += np.sqrt(buf[t])
-                    out[i] = np.float32(total / k)
-                    break
-            ring += 1
+    bx = np.empty(n, np.float32)
+    by = np.empty(n, np.float32)
+    bz = np.empty(n, np.float32)
+    d2 = np.empty(n, np.float32)
+    j0 = 0
+    while j0 < n:
+        c0 = cells[order[j0]]
+        j1 = j0
+        while j1 < n and key[order[j1]] == key[order[j0]]:
+            j1 += 1
+        m = _gather(c0[0], c0[1], c0[2], 1, dims, start, sx, sy, sz, bx, by, bz)
+        for jj in range(j0, j1):
+            i = order[jj]
+            px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+            ring = 1
+            mm = m
+            while True:
+                if mm >= k + 1:
+                    # Only candidates within the guard sphere can be proven nearest: keep those (FLANN's
+                    # float32 squared distances); k + 1 of them or more and the k + 1 smallest are exact.
+                    g = _guard(points[i], c0, ring, dims, lo, cell)
+                    g2 = np.float32(min(g * g, 3.0e38))
+                    inside = 0
+                    for t in range(mm):
+                        dx = bx[t] - px
+                        dy = by[t] - py
+                        dz = bz[t] - pz
+                        dd = dx * dx + dy * dy + dz * dz
+                        d2[inside] = dd
+                        inside += 1 if dd <= g2 else 0
+                    if inside >= k + 1:
+                        _select(d2, inside, k)  # d2[:k + 1] now holds the k + 1 smallest
+                        # The point itself (0) is among them and adds nothing: PCL's sum over k = 1..k.
+                        total = 0.0
+                        for t in range(k + 1):
+                            total += np.sqrt(d2[t])
+                        out[i] = np.float32(total / k)
+                        break
+                ring += 1  # this point's k-th neighbour may lie beyond the block: widen it (own copy)
+                mm = _gather(c0[0], c0[1], c0[2], ring, dims, start, sx, sy, sz, bx, by, bz)
+            if ring > 1:
+                m = _gather(c0[0], c0[1], c0[2], 1, dims, start, sx, sy, sz, bx, by, bz)  # the cell's block again
+        j0 = j1
     return out
 
 

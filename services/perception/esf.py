@@ -138,11 +138,62 @@ _WALK = _walk_table()
 def _angle_bin(d):
     """PCL 1.13 esf.hpp: th = (int) pcl_round(acos(|dot|) / (pi/2) * 63), float; -1 for NaN (|dot| > 1)."""
     pih = np.float32(math.pi) / np.float32(2.0)
-    t = np.float32(math.acos(abs(d))) / pih * np.float32(63.0)  # acosf, as PCL calls it
+    t = np.float32(math.acos(abs(d))) / pih * np.float32(63.0)  # acosf, the libm call PCL makes
     if not (t == t):
         # acosf of |dot| > 1 (rounding) is NaN; PCL's (int) cast gives INT_MIN and rejects the triple.
         return -1
     return int(math.floor(t + np.float32(0.5)))  # pcl_round(float): floor(x + 0.5f) for x >= 0
+
+
+ANGLE_CELLS = 4096  # cells of |dot| in [0, 1] for the angle-bin lookup; each holds at most one bin edge
+
+
+@numba.njit(cache=True)
+def _angle_tables(cells):
+    """Lookup tables that give ``_angle_bin`` without calling acosf: (top, edge, ok).
+
+    The bin falls as |dot| grows, so in cell c = (int)(|dot| * cells) it is top[c] + (|dot| < edge[c]):
+    top[c] = the bin at the cell's largest float, edge[c] = the smallest float of the cell already
+    in bin top[c] (-1 when the whole cell is). Built from acosf itself (bisection on the float32 bit
+    patterns), so the lookup matches PCL's acosf bin for bin. ok = False if some cell holds more
+    than one bin edge (then the caller keeps calling acosf).
+    """
+    top = np.zeros(cells + 1, dtype=np.int64)
+    edge = np.full(cells + 1, np.float32(-1.0), dtype=np.float32)
+    box = np.zeros(1, dtype=np.float32)
+    bits = box.view(np.uint32)
+    ok = True
+    for c in range(cells + 1):
+        lo = np.float32(c) / np.float32(cells)  # exact: cells is a power of two
+        box[0] = np.float32(c + 1) / np.float32(cells) if c < cells else np.float32(1.0)
+        if c < cells:
+            bits[0] -= np.uint32(1)  # the largest float32 below the next cell
+        hi = box[0]
+        t_hi = _angle_bin(hi)
+        t_lo = _angle_bin(lo)
+        top[c] = t_hi
+        if t_lo == t_hi:
+            continue
+        if t_lo != t_hi + 1:
+            ok = False
+            continue
+        box[0] = lo
+        lo_bits = bits[0]
+        box[0] = hi
+        hi_bits = bits[0]
+        while hi_bits - lo_bits > 1:  # invariant: bin(lo) = t_hi + 1, bin(hi) = t_hi
+            mid = lo_bits + (hi_bits - lo_bits) // np.uint32(2)
+            bits[0] = mid
+            if _angle_bin(box[0]) == t_hi:
+                hi_bits = mid
+            else:
+                lo_bits = mid
+        bits[0] = hi_bits
+        edge[c] = box[0]
+    return top, edge, ok
+
+
+_ANGLE_TOP, _ANGLE_EDGE, _ANGLE_TABLE_OK = _angle_tables(ANGLE_CELLS)
 
 
 @numba.njit(cache=True)
@@ -261,39 +312,33 @@ def _voxelize(xyz):
 
 
 @numba.njit(cache=True)
-def _esf_counts(xyz, vox, lut, walk, seed, samples, max_draws):
-    """PCL 1.13 esf.hpp computeESF on the scaled cloud: (status, raw counts (10, 64), accepted samples).
+def _sample(xyz, seed, samples, max_draws, angle_top, angle_edge, use_table):
+    """PCL 1.13 esf.hpp computeESF's sampling loop: (accepted, triples, angle bins, D2 and D3 values).
 
-    Counts are unweighted (A3 already divided by 32, as PCL adds voxel count / 32.0f), rows in the
-    output order: A3 in/out/mix, D3 in/out/mix, D2 in/out/mix, D2 ratio.
+    Draws triples with glibc rand() % N until ``samples`` pass PCL's tests or ``max_draws`` are spent.
+    Per accepted sample s: point indices tri[3s:3s+3], angle bins th[3s:3s+3] (at p1, p2, p3...
+    in PCL's order th1, th2, th3), side lengths d2[3s:3s+3] (1-2, 1-3, 2-3) and d3[s] = sqrt(area).
     """
     n_pts = xyz.shape[0] // 3
     U = np.uint64
-    counts = np.zeros((10, 64), dtype=np.float64)
-    # Per accepted sample: three side lengths with their line classes, and sqrt(area) with its class.
+    tri = np.empty(3 * samples, dtype=np.int64)
+    th = np.empty(3 * samples, dtype=np.int64)
     d2v = np.empty(3 * samples, dtype=np.float32)
-    d2c = np.empty(3 * samples, dtype=np.int64)
     d3v = np.empty(samples, dtype=np.float32)
-    d3c = np.empty(samples, dtype=np.int64)
-    a3 = np.zeros(3 * 64, dtype=np.int64)  # sums of voxel counts; PCL adds count / 32.0f (exact)
-    ratio_h = np.zeros(64, dtype=np.int64)
-    ends = np.empty(6, dtype=np.int64)
-    line_in = np.empty(3, dtype=np.int64)
-    line_n = np.empty(3, dtype=np.int64)
-
     state, front, rear = _glibc_srand(seed)
     inv_n = 1.0 / n_pts
     half = np.float32(0.5)
+    one = np.float32(1.0)
     min_heron = np.float32(0.001)
-    f63 = np.float32(63.0)
+    fcells = np.float32(angle_top.shape[0] - 1)
     accepted = 0
     draws = 0
     i1 = 0
     i2 = 0
     i3 = 0
-    while accepted < samples:
-        if draws >= max_draws:
-            return _BUDGET, counts, accepted
+    dots = np.empty(3, dtype=np.float32)
+    bins = np.empty(3, dtype=np.int64)
+    while accepted < samples and draws < max_draws:
         draws += 1
         # PCL 1.13 esf.hpp: index = rand() % maxindex, three draws per attempt, even when rejected.
         for t in range(3):
@@ -342,99 +387,139 @@ def _esf_counts(xyz, vox, lut, walk, seed, samples, max_draws):
         ax_, ay_, az_ = ax_ / a, ay_ / a, az_ / a  # Eigen normalize(): v /= sqrt(squaredNorm)
         bx_, by_, bz_ = bx_ / b, by_ / b, bz_ / b
         cx_, cy_, cz_ = cx_ / c, cy_ / c, cz_ / c
-        # PCL 1.13 esf.hpp: th1 = angle(v21, v31), th2 = angle(v23, v31), th3 = angle(v23, v21).
-        th1 = _angle_bin((ax_ * bx_ + az_ * bz_) + ay_ * by_)
-        th2 = _angle_bin((cx_ * bx_ + cz_ * bz_) + cy_ * by_)
-        th3 = _angle_bin((cx_ * ax_ + cz_ * az_) + cy_ * ay_)
-        if th1 < 0 or th1 >= 64 or th2 < 0 or th2 >= 64 or th3 < 0 or th3 >= 64:
+        # PCL 1.13 esf.hpp: th1 = angle(v21, v31), th2 = angle(v23, v31), th3 = angle(v23, v21);
+        # a triple with any bin outside [0, 64) (NaN from |dot| > 1) is rejected.
+        dots[0] = abs((ax_ * bx_ + az_ * bz_) + ay_ * by_)
+        dots[1] = abs((cx_ * bx_ + cz_ * bz_) + cy_ * by_)
+        dots[2] = abs((cx_ * ax_ + cz_ * az_) + cy_ * ay_)
+        bad = False
+        for t in range(3):
+            d = dots[U(t)]
+            if d > one:
+                bad = True
+            elif use_table:
+                cell = U(int(d * fcells))  # exact: fcells is a power of two
+                bins[U(t)] = angle_top[cell] + (1 if d < angle_edge[cell] else 0)
+            else:
+                bins[U(t)] = _angle_bin(d)
+                bad = bad or bins[U(t)] < 0 or bins[U(t)] >= 64
+        if bad:
             continue
-
-        # D2: pcl::euclideanDistance, (dx^2 + dy^2) + dz^2 with d = second - first, in float.
         o = U(3 * accepted)
+        tri[o] = i1
+        tri[o + U(1)] = i2
+        tri[o + U(2)] = i3
+        th[o] = bins[0]
+        th[o + U(1)] = bins[1]
+        th[o + U(2)] = bins[2]
+        # D2: pcl::euclideanDistance, (dx^2 + dy^2) + dz^2 with d = second - first, in float.
         ex, ey, ez = p2x - p1x, p2y - p1y, p2z - p1z
         d2v[o] = np.float32(math.sqrt(ex * ex + ey * ey + ez * ez))
         ex, ey, ez = p3x - p1x, p3y - p1y, p3z - p1z
         d2v[o + U(1)] = np.float32(math.sqrt(ex * ex + ey * ey + ez * ez))
         ex, ey, ez = p3x - p2x, p3y - p2y, p3z - p2z
         d2v[o + U(2)] = np.float32(math.sqrt(ex * ex + ey * ey + ez * ez))
+        # D3 = sqrt(sqrt(Heron)) = sqrt(area).
+        d3v[U(accepted)] = np.float32(math.sqrt(np.float32(math.sqrt(heron))))
+        accepted += 1
+    return accepted, tri, th, d2v, d3v
 
-        # Lines 1->2, 1->3, 2->3 through the grid: PCL 1.13 esf.hpp lci, a 3-D Bresenham along the
-        # dominant axis (ties: x, then y, then z) that visits max(l, 1) voxels, l = steps on that
-        # axis: the start voxel and the l - 1 after it, so the end voxel is not looked at.
-        ends[0] = o1
-        ends[1] = o2
-        ends[2] = o1
-        ends[3] = o3
-        ends[4] = o2
-        ends[5] = o3
+
+@numba.njit(cache=True)
+def _walk_lines(tri, n_lines, vox, lut, walk):
+    """PCL 1.13 esf.hpp lci for the sides 1-2, 1-3, 2-3 of each triple: (occupied voxels, voxels visited).
+
+    A 3-D Bresenham along the dominant axis (ties: x, then y, then z) that visits max(l, 1) voxels,
+    l = steps on that axis: the start voxel and the l - 1 after it, so the end voxel is not looked
+    at. The minor-axis moves come from ``walk`` (see _walk_table). Kept apart from the sampling
+    loop so that this, the hot loop, stays small.
+    """
+    U = np.uint64
+    inside_out = np.empty(n_lines, dtype=np.int64)
+    count_out = np.empty(n_lines, dtype=np.int64)
+    for k in range(n_lines):
+        sample = k // 3
+        side = k - 3 * sample
+        # sides in PCL's order: (p1, p2), (p1, p3), (p2, p3)
+        u = U(3 * tri[U(3 * sample + (1 if side == 2 else 0))])
+        w = U(3 * tri[U(3 * sample + (1 if side == 0 else 2))])
+        ux, uy, uz = vox[u], vox[u + U(1)], vox[u + U(2)]
+        dx = vox[w] - ux
+        dy = vox[w + U(1)] - uy
+        dz = vox[w + U(2)] - uz
+        lx = abs(dx)
+        ly = abs(dy)
+        lz = abs(dz)
+        # Flat grid index (x * 64 + y) * 64 + z: a step moves 4096 on x, 64 on y, 1 on z.
+        sx = -4096 if dx < 0 else 4096
+        sy = -64 if dy < 0 else 64
+        sz = -1 if dz < 0 else 1
+        if lx >= ly and lx >= lz:
+            major, s_major, m_a, s_a, m_b, s_b = lx, sx, ly, sy, lz, sz
+        elif ly >= lx and ly >= lz:
+            major, s_major, m_a, s_a, m_b, s_b = ly, sy, lx, sx, lz, sz
+        else:
+            major, s_major, m_a, s_a, m_b, s_b = lz, sz, ly, sy, lx, sx
+        pos = U((ux * 64 + uy) * 64 + uz)
+        inside = np.int64(lut[pos])
+        row_a = U((major * 64 + m_a) * 64)
+        row_b = U((major * 64 + m_b) * 64)
+        us_major = U(s_major)  # two's complement: adding U(-k) subtracts k
+        us_a = U(s_a)
+        us_b = U(s_b)
+        for step in range(1, major):
+            pos += us_major + U(walk[row_a + U(step)]) * us_a + U(walk[row_b + U(step)]) * us_b
+            inside += lut[pos]
+        inside_out[U(k)] = inside
+        count_out[U(k)] = max(major, 1)
+    return inside_out, count_out
+
+
+@numba.njit(cache=True)
+def _histograms(samples, th, d2v, d3v, inside, count):
+    """PCL 1.13 esf.hpp computeESF's classification and binning: raw counts (10, 64), unweighted.
+
+    Rows in the output order A3 in/out/mix, D3 in/out/mix, D2 in/out/mix, D2 ratio; A3 already
+    divided by 32 (PCL adds voxel count / 32.0f, exact in float).
+    """
+    U = np.uint64
+    half = np.float32(0.5)
+    f63 = np.float32(63.0)
+    counts = np.zeros((10, 64), dtype=np.float64)
+    a3 = np.zeros(3 * 64, dtype=np.int64)
+    d2c = np.empty(3 * samples, dtype=np.int64)
+    d3c = np.empty(samples, dtype=np.int64)
+    for sidx in range(samples):
+        o = U(3 * sidx)
         for e in range(3):
-            u = U(ends[U(2 * e)])
-            w = U(ends[U(2 * e + 1)])
-            ux, uy, uz = vox[u], vox[u + U(1)], vox[u + U(2)]
-            dx = vox[w] - ux
-            dy = vox[w + U(1)] - uy
-            dz = vox[w + U(2)] - uz
-            lx = abs(dx)
-            ly = abs(dy)
-            lz = abs(dz)
-            # Flat grid index (x * 64 + y) * 64 + z: a step moves 4096 on x, 64 on y, 1 on z.
-            if lx >= ly and lx >= lz:
-                major, s_major, m_a, s_a, m_b, s_b = lx, 4096, ly, 64, lz, 1
-                neg_major, neg_a, neg_b = dx < 0, dy < 0, dz < 0
-            elif ly >= lx and ly >= lz:
-                major, s_major, m_a, s_a, m_b, s_b = ly, 64, lx, 4096, lz, 1
-                neg_major, neg_a, neg_b = dy < 0, dx < 0, dz < 0
-            else:
-                major, s_major, m_a, s_a, m_b, s_b = lz, 1, ly, 64, lx, 4096
-                neg_major, neg_a, neg_b = dz < 0, dy < 0, dx < 0
-            if neg_major:
-                s_major = -s_major
-            if neg_a:
-                s_a = -s_a
-            if neg_b:
-                s_b = -s_b
-            pos = U((ux * 64 + uy) * 64 + uz)
-            inside = np.int64(lut[pos])
-            row_a = U((major * 64 + m_a) * 64)
-            row_b = U((major * 64 + m_b) * 64)
-            us_major = U(s_major)  # two's complement: adding U(-k) subtracts k
-            us_a = U(s_a)
-            us_b = U(s_b)
-            for step in range(1, major):
-                pos += us_major + U(walk[row_a + U(step)]) * us_a + U(walk[row_b + U(step)]) * us_b
-                inside += lut[pos]
-            count = max(major, 1)
+            vin = inside[o + U(e)]
+            n = count[o + U(e)]
             # PCL 1.13 esf.hpp lci: in (0) if voxel_in >= voxelcount - 1, out (1) if voxel_in <= 7,
             # else mixed (2), whose in-fraction goes to the ratio histogram:
             # h_mix_ratio[pcl_round(ratio * 63)]++ with ratio = (float) voxel_in / voxelcount.
-            if inside >= count - 1:
+            if vin >= n - 1:
                 cls = 0
-            elif inside <= 7:
+            elif vin <= 7:
                 cls = 1
             else:
                 cls = 2
-                ratio_h[U(int(math.floor(np.float32(inside) / np.float32(count) * f63 + half)))] += 1
-            line_in[U(e)] = inside
-            line_n[U(e)] = count
+                counts[9, U(int(math.floor(np.float32(vin) / np.float32(n) * f63 + half)))] += 1.0
             d2c[o + U(e)] = cls
-
-        # D3 = sqrt(sqrt(Heron)) = sqrt(area). PCL 1.13 esf.hpp: out when the three lines hold
-        # <= 21 occupied voxels together, in when fewer than 4 of their voxels are empty, else mixed.
-        # A3: each angle weighted by the voxel count of the side opposite it.
-        d3v[U(accepted)] = np.float32(math.sqrt(np.float32(math.sqrt(heron))))
-        in_sum = line_in[0] + line_in[1] + line_in[2]
-        n_sum = line_n[0] + line_n[1] + line_n[2]
+        # PCL 1.13 esf.hpp: the triple is out when its three lines hold <= 21 occupied voxels
+        # together, in when fewer than 4 of their voxels are empty, else mixed. A3: each angle
+        # weighted by the voxel count of the side opposite it (th1 <- side 2-3, th2 <- 1-2, th3 <- 1-3).
+        in_sum = inside[o] + inside[o + U(1)] + inside[o + U(2)]
+        n_sum = count[o] + count[o + U(1)] + count[o + U(2)]
         if in_sum <= 21:
             cls = 1
         elif n_sum - in_sum < 4:
             cls = 0
         else:
             cls = 2
-        d3c[U(accepted)] = cls
-        a3[U(64 * cls + th1)] += line_n[2]
-        a3[U(64 * cls + th2)] += line_n[0]
-        a3[U(64 * cls + th3)] += line_n[1]
-        accepted += 1
+        d3c[U(sidx)] = cls
+        a3[U(64 * cls + th[o])] += count[o + U(2)]
+        a3[U(64 * cls + th[o + U(1)])] += count[o]
+        a3[U(64 * cls + th[o + U(2)])] += count[o + U(1)]
 
     # PCL 1.13 esf.hpp: D2 and D3 are binned against the largest sampled value,
     # index = (int) pcl_round(v / max * 63) in float.
@@ -453,9 +538,7 @@ def _esf_counts(xyz, vox, lut, walk, seed, samples, max_draws):
     for cls in range(3):
         for t in range(64):
             counts[cls, t] = a3[64 * cls + t] / 32.0
-    for t in range(64):
-        counts[9, t] = ratio_h[t]
-    return _OK, counts, accepted
+    return counts
 
 
 def _as_cloud(points: np.ndarray) -> np.ndarray:
@@ -488,8 +571,15 @@ def esf(points: np.ndarray, *, seed: int) -> np.ndarray:
     pts = _as_cloud(points)
     status, xyz = _scaled_cloud(pts, _COLLINEAR_TOL)
     if status == _OK:
+        accepted, tri, th, d2v, d3v = _sample(
+            xyz, seed, SAMPLES, MAX_DRAWS_PER_SAMPLE * SAMPLES, _ANGLE_TOP, _ANGLE_EDGE, _ANGLE_TABLE_OK
+        )
+        if accepted < SAMPLES:
+            status = _BUDGET
+    if status == _OK:
         vox, lut = _voxelize(xyz)
-        status, counts, accepted = _esf_counts(xyz, vox, lut, _WALK, seed, SAMPLES, MAX_DRAWS_PER_SAMPLE * SAMPLES)
+        inside, count = _walk_lines(tri, 3 * SAMPLES, vox, lut, _WALK)
+        counts = _histograms(SAMPLES, th, d2v, d3v, inside, count)
     if status == _FEW_DISTINCT:
         raise ValueError(f"esf: need at least 3 distinct points, the {len(pts)} points have fewer")
     if status == _BAD_RANGE:

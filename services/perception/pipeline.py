@@ -83,6 +83,9 @@ class PipelineParams:
                 raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
 
 
+SEARCH_MARGIN = 0.5
+"""while tracking, the back-projection covers the last box grown by this fraction of its size on each side"""
+
 Box = tuple[int, int, int, int]
 """(x, y, width, height), image pixels"""
 
@@ -257,6 +260,16 @@ class Pipeline:
         self.box = self.model.learn(hsv, box, reset=True)
         return self.box
 
+    def _backproject(self, rgb: np.ndarray, roi: Box | None) -> np.ndarray:
+        """The colour model's back-projection (0..255) over ``roi`` (the whole image when None), 0 elsewhere."""
+        if roi is None:
+            return self.model.backproject(cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV))
+        x, y, w, h = roi
+        bp = np.zeros(rgb.shape[:2], np.uint8)
+        if w > 0 and h > 0:
+            bp[y:y + h, x:x + w] = self.model.backproject(cv2.cvtColor(rgb[y:y + h, x:x + w], cv2.COLOR_RGB2HSV))
+        return bp
+
     def _seed(self, bp: np.ndarray) -> Box | None:
         """A new track box: the largest blob of the back-projection (None when too small)."""
         _, strong = cv2.threshold(bp, self.p.backproject_min - 1, 255, cv2.THRESH_BINARY)
@@ -279,23 +292,27 @@ class Pipeline:
             times[name] = (now - since) * 1e3
             return now
 
-        hsv = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2HSV)
+        h, w = frame.depth.shape
+        empty = np.zeros((h, w), np.uint8)
+        t = t0
         if self.model.hist is None or self.model.frames < self.p.calibration_frames:
             try:  # learned at start from the first frames that show the T-shirt
-                box = self.model.learn(hsv, None, reset=False)
+                box = self.model.learn(cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2HSV), None, reset=False)
                 if self.box is None:
                     self.box = box
             except CalibrationError:
                 pass
-        h, w = frame.depth.shape
-        empty = np.zeros((h, w), np.uint8)
+            t = lap("colour_model", t)
         if self.model.hist is None:
             return self._empty(frame, empty, (0, 0, 0, 0), False, "no colour model yet: the T-shirt was not found", times, t0)
-        bp = self.model.backproject(hsv)
-        t = lap("backproject", t0)
+        # While tracking, only the neighbourhood of the last box is converted and back-projected (the
+        # shirt moves far less than its size between frames at 15-30 Hz); the whole image when lost.
+        bp = self._backproject(frame.rgb, grow_box(self.box, SEARCH_MARGIN, (h, w)) if self.box else None)
+        t = lap("backproject", t)
 
         tracking = True
         if self.box is None or self.box[2] <= 0 or self.box[3] <= 0:
+            bp = self._backproject(frame.rgb, None)
             self.box = self._seed(bp)
             tracking = False
         if self.box is not None:
@@ -305,6 +322,7 @@ class Pipeline:
             x, y, bw, bh = window
             inside = int(np.count_nonzero(bp[y:y + bh, x:x + bw] >= self.p.backproject_min)) if bw and bh else 0
             if inside < self.p.min_track_pixels:
+                bp = self._backproject(frame.rgb, None)
                 seed = self._seed(bp)  # lost: re-seed from the whole image
                 tracking = False
                 if seed is not None:

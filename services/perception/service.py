@@ -19,6 +19,7 @@ import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
@@ -74,6 +75,9 @@ class PerceptionService(Service):
     def __init__(self, bus: Bus, config: PerceptionConfig | None = None, **kw):
         config = config or PerceptionConfig()
         config.validate()
+        # One OpenCV thread: the process shares its cores with the simulator and the logger, and the
+        # images are small (a 512x424 HSV conversion is 0.7 ms on one thread here).
+        cv2.setNumThreads(1)
         super().__init__(bus, config, **kw)
         self.cloud = self.output(keys.Topic.CLOUD, PointCloud)
         self.features = self.output(keys.Topic.FEATURES, perception_pb2.ClothFeatures)

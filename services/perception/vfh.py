@@ -89,7 +89,7 @@ _D_PI = float(np.float32(1.0) / (np.float32(2.0) * np.float32(math.pi)))
 # Neighbour grid
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _build_grid(pts, cell):
     """Points sorted into cubic cells of side ``cell`` (m): (order, cell_start, cell coords, dims)."""
     n = pts.shape[0]
@@ -143,7 +143,7 @@ def _build_grid(pts, cell):
 # eigen33 (float32)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _smallest_root(m00, m01, m02, m11, m12, m22):
     """Smallest eigenvalue of the symmetric (already scaled) float32 matrix, as PCL finds it."""
     # PCL 1.13 common/impl/eigen.hpp computeRoots: characteristic x^3 - c2 x^2 + c1 x - c0 = 0,
@@ -182,7 +182,7 @@ def _smallest_root(m00, m01, m02, m11, m12, m22):
     return r0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _eigen33(m00, m01, m02, m11, m12, m22):
     """PCL 1.13 common/impl/eigen.hpp eigen33 (value, vector form): (lambda0, nx, ny, nz), float32."""
     scale = max(abs(m00), abs(m01), abs(m02), abs(m11), abs(m12), abs(m22))
@@ -225,7 +225,7 @@ def _eigen33(m00, m01, m02, m11, m12, m22):
 # Normal estimation
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _point_normal(pts, nb_i, count, qx, qy, qz, vp):
     """Normal and curvature of one point from its neighbours nb_i[:count] in PCL's order (float32)."""
     # PCL 1.13 common/impl/centroid.hpp computeMeanAndCovarianceMatrix: shifted by K = the first
@@ -286,7 +286,7 @@ def _point_normal(pts, nb_i, count, qx, qy, qz, vp):
     return nx, ny, nz, curv
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _normals_kernel(pts, radius, vp):
     """(normals (N, 3) float32, curvature (N,) float32) for float32 points, PCL's NormalEstimation."""
     n = pts.shape[0]
@@ -391,20 +391,20 @@ def _normals_kernel(pts, radius, vp):
 # VFH
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _dot4(ax, ay, az, aw, bx, by, bz, bw):
     """Eigen's SSE dot of two Vector4f: (a0 b0 + a2 b2) + (a1 b1 + a3 b3), in float."""
     return (ax * bx + az * bz) + (ay * by + aw * bw)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _feature_bin(f, nr_bins):
     """PCL 1.13 features/impl/vfh.hpp: floor (nr_bins * ((f + M_PI) * d_pi_)) in double, clamped."""
     raw = math.floor(nr_bins * ((np.float64(f) + math.pi) * _D_PI))
     return min(max(raw, 0), nr_bins - 1)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _pair_features(p1x, p1y, p1z, n1x, n1y, n1z, p2x, p2y, p2z, n2x, n2y, n2z):
     """PCL 1.13 features/src/pfh.cpp computePairFeatures in float: (ok, f1, f2, f3)."""
     dx = p2x - p1x
@@ -443,7 +443,7 @@ def _pair_features(p1x, p1y, p1z, n1x, n1y, n1z, p2x, p2y, p2z, n2x, n2y, n2z):
     return True, f1, f2, f3
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _vfh_kernel(pts, nrm, vp):
     """PCL 1.13 VFHEstimation::computeFeature with default options, for float32 points and normals."""
     n = pts.shape[0]
@@ -516,7 +516,7 @@ def _vfh_kernel(pts, nrm, vp):
 _OK, _NOT_FINITE, _BEYOND_F32, _COLLINEAR = 0, 1, 2, 3
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _prepare(arr):
     """float64 (N, 3) -> (float32 copy, status): finite, within float32, not all on one line."""
     n = arr.shape[0]

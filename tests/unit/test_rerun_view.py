@@ -195,3 +195,56 @@ def test_a_deleted_scene_entity_is_drawn_whole_when_it_returns(tmp_path):
     rec = rrd_tools.read(tmp_path / "v.rrd", values=("Mesh3D:triangle_indices",))
     faces = [x for x in rec.values["/sim-0/scene/cloth/mesh"]["Mesh3D:triangle_indices"] if x is not None]
     assert len(faces) == 2  # before the deletion and after it: the faces again, not only the vertices
+
+
+def test_perception_sits_in_its_camera_workers_frames_with_its_box_and_histograms(tmp_path):
+    from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud  # noqa: F401
+
+    from common.messages import perception_pb2
+
+    view = RerunStreamer(rrd_path=str(tmp_path / "v.rrd"), sections=("simulator", "perception", "logger"))
+    perc = lambda topic: keys.stream("perception", "perception-0", topic)  # noqa: E731
+    rng = np.random.default_rng(0)
+    for i in range(2):
+        t = i * 100_000_000
+        for key, msg in _frame_messages(t, rng):
+            view.log(key, msg, log_time_ns=WALL_NS + t)
+        mask = np.zeros((424, 512), np.uint8)
+        mask[100:200, 150:300] = 255
+        feat = perception_pb2.ClothFeatures(stamp_ns=t, source="sim-0", frame_id="kinect_optical", points=900, raw_points=3000,
+                                            inlier_points=2800, box=perception_pb2.PixelBox(x=150, y=100, width=150, height=100),
+                                            tracking=i == 0, timings_ms={"esf": 5.0, "total": 12.0})
+        feat.esf.extend(np.full(640, 1 / 640).tolist())
+        feat.vfh.extend(np.zeros(308).tolist())
+        for key, msg in ((perc(keys.Topic.CLOUD), convert.point_cloud(rng.random((900, 3)), frame_id="kinect_optical", stamp_ns=t)),
+                         (perc(keys.Topic.MASK), convert.image_message(mask, encoding="mono8", frame_id="kinect_optical", stamp_ns=t)),
+                         (perc(keys.Topic.FEATURES), feat)):
+            view.log(key, msg, log_time_ns=WALL_NS + t + 1)
+    view.close()
+    rec = rrd_tools.read(tmp_path / "v.rrd", values=("CoordinateFrame:frame", "Boxes2D:half_sizes", "EncodedImage:media_type",
+                                                      "EncodedImage:blob", "BarChart:values"))
+    v = rec.values
+    # perception publishes no tf: its frame ids are those of the one worker whose tree holds them
+    assert v["/perception-0/cloud"]["CoordinateFrame:frame"] == [["sim-0/kinect_optical"]]
+    assert v["/perception-0/mask"]["CoordinateFrame:frame"] == [["sim-0/kinect_optical/image"]]
+    assert v["/perception-0/features/box"]["CoordinateFrame:frame"] == [["sim-0/kinect_optical/image"]]
+    assert v["/perception-0/features/box"]["Boxes2D:half_sizes"][0] == [[75.0, 50.0]]
+    png = cv2.imdecode(np.frombuffer(rrd_tools.blob(v["/perception-0/mask"]["EncodedImage:blob"][0]), np.uint8), cv2.IMREAD_UNCHANGED)
+    assert v["/perception-0/mask"]["EncodedImage:media_type"][0] == ["image/png"] and np.array_equal(png, mask)
+    assert v["/perception-0/features/esf"]["BarChart:values"][0][0]["shape"] == [640]
+    assert rec.rows["/perception-0/features/timings_ms"] == 2 + 1 and rec.rows["/perception-0/features/points"] == 2 + 1
+    assert rrd_tools.unresolved(rec) == []
+    assert {"perception-0 mask", "sim-0 RGB and track box", "perception-0: T-shirt cloud", "ESF (640 bins)", "VFH (308 bins)",
+            "stage timings, ms"} <= set(rec.names)
+
+
+def test_a_frame_of_no_instance_or_of_several_stays_the_publishers_own(tmp_path):
+    view = RerunStreamer(rrd_path=str(tmp_path / "v.rrd"))
+    view._own("sim-0", "kinect_optical")
+    view._own("sim-1", "kinect_optical")
+    view._own("sim-0", "world")
+    assert view._named("perception-0", "kinect_optical") == "perception-0/kinect_optical"  # ambiguous: two workers
+    assert view._named("perception-0", "world") == "sim-0/world"
+    assert view._named("perception-0", "nowhere") == "perception-0/nowhere"
+    assert view._named("sim-1", "kinect_optical") == "sim-1/kinect_optical"
+    view.close()
