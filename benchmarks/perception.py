@@ -133,6 +133,12 @@ def main() -> int:
     descriptors.warm_up()
     print(f"# perception: {len(frames)} rendered frames 512x424, {rounds} rounds, pinned to cpu {cpu}; "
           f"{platform.processor() or platform.machine()}, load {os.getloadavg()[0]:.2f}")
+    ious = []
+    for f, pipe in zip(frames, pipes):
+        m = pipe.process(Frame(f.rgb, f.depth, f.K, f.stamp_ns)).mask > 0
+        ious.append((m & f.cloth).sum() / (m | f.cloth).sum())
+    print(f"# mask against the segmentation's cloth pixels, intersection over union: "
+          f"{', '.join(f'step {f.step}: {iou:.3f}' for f, iou in zip(frames, ious))}")
     print(f"# cloud sizes: raw {[len(x['raw']) for x in inputs]}, after outlier removal {[len(x['inliers']) for x in inputs]}, "
           f"after the voxel grid {[len(x['centred']) for x in inputs]}")
     per_round: dict[str, list[float]] = {f"{who}/{s}": [] for who in ("ours", "pcl") for s in STAGES}

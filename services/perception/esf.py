@@ -1,30 +1,42 @@
-"""ESF descriptor: an (N, 3) float cloud in metres in -> PCL 1.13's 640-bin Ensemble of Shape Functions (float64, sums to 1) out.
+"""ESF: an (N, 3) float cloud in metres in -> PCL 1.13's 640-bin Ensemble of Shape Functions (float64, sum 1) out.
 
 Follows PCL 1.13's ``pcl::ESFEstimation`` (features/impl/esf.hpp) step for step, in float32 where
-PCL computes in float:
+PCL computes in float, with PCL's order of float operations (Eigen's SSE sums included), so that
+with the same seed it gives PCL's histogram bin for bin (checked against PCL 1.13 in the tests):
 
 1. ``scale_points_unit_sphere``: subtract the float centroid, scale by 32 / (largest distance from
    it), so the cloud fills a sphere of radius 32 voxels in a 64^3 grid.
 2. ``voxelize9``: mark every point's voxel and its 26 neighbours occupied.
 3. ``computeESF``: draw 20,000 point triples with glibc ``rand() % N``; reject repeated indices,
-   triangles of squared area <= 0.001 voxel^4 and NaN angles; for each triple bin the three angles
-   (A3), the square root of the area (D3) and the three side lengths (D2), each split into
-   in / out / mixed by a Bresenham walk through the occupancy grid, plus the in-fraction of the
-   mixed sides (the D2 ratio histogram).
-4. Weight the 10 histograms, concatenate, normalise to sum 1.
+   triangles with Heron's s(s-a)(s-b)(s-c) <= 0.001 voxel^4 and angles whose acosf is NaN; for each
+   triple bin the three angles (A3, weighted by the voxel count of the opposite side / 32), the
+   square root of the area (D3) and the three side lengths (D2), each split into in / out / mixed
+   by Bresenham walks (``lci``) through the occupancy grid, plus the in-fraction of the mixed sides
+   (the D2 ratio histogram). D2 and D3 are binned against the largest sampled value.
+4. Weight the 10 histograms (A3 and D3 in/out 0.5, D3 mixed 1, D2 in 0.5, D2 out/mixed 2, ratio 1),
+   concatenate, normalise to sum 1.
 
 The random draws use a re-implementation of glibc's ``srand``/``rand`` (the additive-feedback
-TYPE_3 generator): ``seed`` is the argument PCL would pass to ``srand``. PCL itself passes
-``time(nullptr)``, so with the same seed this module draws the same triples PCL draws in that
-second, and two seeds give two samples of the same distribution.
+TYPE_3 generator): ``seed`` is the argument PCL would pass to ``srand`` (taken mod 2^32; as in
+glibc, 0 and 1 give the same draws). PCL itself passes ``time(nullptr)``, so this module draws the
+triples PCL draws in second ``seed``, and two seeds give two samples of the same distribution.
+
+Speed: the sampling loop, the line walks and the binning are three numba kernels (one core).
+The walk reads the minor-axis moves from a table (``_walk_table``) and the angle bins come from a
+lookup table built from acosf itself (``_angle_tables``), both exact replacements of PCL's
+arithmetic, not approximations.
 
 Bad input raises ValueError with one line (the perception service catches it and publishes an
-empty result): wrong shape or dtype, empty, fewer than 3 points, NaN or inf, coordinates beyond
-float32, fewer than 3 distinct points, all points collinear, and clouds so close to degenerate
-that 50 draws per sample (1,000,000 in all) do not yield 20,000 valid triples. PCL's sampling loop
-has no bound: it spins forever on fewer than 3 points (every triple repeats an index), on fewer
-than 3 distinct points and on collinear clouds (every triangle has zero area, so every triple is
-rejected); here such clouds are detected before sampling and the loop is bounded.
+empty result); there is no empty-result return. Raised for: wrong shape or dtype, fewer than 3
+points (empty included), NaN or inf, coordinates beyond float32, fewer than 3 distinct points,
+all points collinear, and clouds so close to degenerate that 50 draws per sample (1,000,000 in
+all) do not yield 20,000 valid triples. PCL's sampling loop has no bound: it spins forever on 1 or
+2 points (every triple repeats an index), on fewer than 3 distinct points and on collinear clouds
+whose coordinates are exact after scaling (every Heron product is exactly 0, every triple is
+rejected); a collinear cloud whose coordinates round does finish in PCL, with a histogram made of
+float32 rounding noise (triangles of spurious area). We raise for every cloud within 7.5e-6 of its
+radius of one line (where PCL's own area rule rejects every triple in exact arithmetic), before
+sampling. (An empty cloud makes PCL return no signature at all.)
 """
 
 from __future__ import annotations
@@ -54,7 +66,7 @@ _COLLINEAR_TOL = math.sqrt(_MIN_HERON) / 130.0
 # D2 in/out/mix, D2 ratio.
 _WEIGHTS = np.repeat(np.array([0.5, 0.5, 0.5, 0.5, 0.5, 1.0, 0.5 * 1.0, 2.0, 2.0, 0.5 * 2.0]), BINS)
 
-_OK, _FEW_DISTINCT, _BAD_RANGE, _COLLINEAR, _BUDGET = 0, 1, 2, 3, 4
+_OK, _FEW_DISTINCT, _BAD_RANGE, _COLLINEAR = 0, 1, 2, 3  # _scaled_cloud status
 
 
 @numba.njit(cache=True)
@@ -265,6 +277,8 @@ def _scaled_cloud(pts, collinear_tol):
         if d2 > far_d:
             far_d = d2
             far = i
+    if far_d == 0.0:
+        return _COLLINEAR, xyz
     norm = math.sqrt(far_d)
     ux = (np.float64(xyz[3 * far]) - xyz[0]) / norm
     uy = (np.float64(xyz[3 * far + 1]) - xyz[1]) / norm
@@ -296,8 +310,8 @@ def _voxelize(xyz):
     vox = np.empty(3 * n_pts, dtype=np.int64)
     for i in range(3 * n_pts):
         c = xyz[i]
-        v = math.floor(c) + 32 if c < 0.0 else math.ceil(c) + 31
-        vox[i] = min(max(v, 0), 63)
+        v = math.floor(c) + GRID_H if c < 0.0 else math.ceil(c) + GRID_H - 1
+        vox[i] = min(max(v, 0), GRID - 1)
     lut = np.zeros(64 * 64 * 64, dtype=np.uint8)
     for i in range(n_pts):
         vx = vox[3 * i]
@@ -316,8 +330,9 @@ def _sample(xyz, seed, samples, max_draws, angle_top, angle_edge, use_table):
     """PCL 1.13 esf.hpp computeESF's sampling loop: (accepted, triples, angle bins, D2 and D3 values).
 
     Draws triples with glibc rand() % N until ``samples`` pass PCL's tests or ``max_draws`` are spent.
-    Per accepted sample s: point indices tri[3s:3s+3], angle bins th[3s:3s+3] (at p1, p2, p3...
-    in PCL's order th1, th2, th3), side lengths d2[3s:3s+3] (1-2, 1-3, 2-3) and d3[s] = sqrt(area).
+    Per accepted sample s: point indices tri[3s:3s+3], angle bins th[3s:3s+3] (PCL's th1, th2, th3:
+    the angles at p1, p3, p2, folded into [0, 90] degrees by PCL's |dot|), side lengths
+    d2[3s:3s+3] (1-2, 1-3, 2-3) and d3[s] = sqrt(area).
     """
     n_pts = xyz.shape[0] // 3
     U = np.uint64
@@ -426,118 +441,110 @@ def _sample(xyz, seed, samples, max_draws, angle_top, angle_edge, use_table):
 
 
 @numba.njit(cache=True)
-def _walk_lines(tri, n_lines, vox, lut, walk):
-    """PCL 1.13 esf.hpp lci for the sides 1-2, 1-3, 2-3 of each triple: (occupied voxels, voxels visited).
+def _lines_and_classes(samples, tri, th, vox, lut, walk):
+    """PCL 1.13 esf.hpp lci on the sides 1-2, 1-3, 2-3 of each triple, and what computeESF makes of it.
 
-    A 3-D Bresenham along the dominant axis (ties: x, then y, then z) that visits max(l, 1) voxels,
-    l = steps on that axis: the start voxel and the l - 1 after it, so the end voxel is not looked
-    at. The minor-axis moves come from ``walk`` (see _walk_table). Kept apart from the sampling
-    loop so that this, the hot loop, stays small.
-    """
-    U = np.uint64
-    inside_out = np.empty(n_lines, dtype=np.int64)
-    count_out = np.empty(n_lines, dtype=np.int64)
-    for k in range(n_lines):
-        sample = k // 3
-        side = k - 3 * sample
-        # sides in PCL's order: (p1, p2), (p1, p3), (p2, p3)
-        u = U(3 * tri[U(3 * sample + (1 if side == 2 else 0))])
-        w = U(3 * tri[U(3 * sample + (1 if side == 0 else 2))])
-        ux, uy, uz = vox[u], vox[u + U(1)], vox[u + U(2)]
-        dx = vox[w] - ux
-        dy = vox[w + U(1)] - uy
-        dz = vox[w + U(2)] - uz
-        lx = abs(dx)
-        ly = abs(dy)
-        lz = abs(dz)
-        # Flat grid index (x * 64 + y) * 64 + z: a step moves 4096 on x, 64 on y, 1 on z.
-        sx = -4096 if dx < 0 else 4096
-        sy = -64 if dy < 0 else 64
-        sz = -1 if dz < 0 else 1
-        if lx >= ly and lx >= lz:
-            major, s_major, m_a, s_a, m_b, s_b = lx, sx, ly, sy, lz, sz
-        elif ly >= lx and ly >= lz:
-            major, s_major, m_a, s_a, m_b, s_b = ly, sy, lx, sx, lz, sz
-        else:
-            major, s_major, m_a, s_a, m_b, s_b = lz, sz, ly, sy, lx, sx
-        pos = U((ux * 64 + uy) * 64 + uz)
-        inside = np.int64(lut[pos])
-        row_a = U((major * 64 + m_a) * 64)
-        row_b = U((major * 64 + m_b) * 64)
-        us_major = U(s_major)  # two's complement: adding U(-k) subtracts k
-        us_a = U(s_a)
-        us_b = U(s_b)
-        for step in range(1, major):
-            pos += us_major + U(walk[row_a + U(step)]) * us_a + U(walk[row_b + U(step)]) * us_b
-            inside += lut[pos]
-        inside_out[U(k)] = inside
-        count_out[U(k)] = max(major, 1)
-    return inside_out, count_out
-
-
-@numba.njit(cache=True)
-def _histograms(samples, th, d2v, d3v, inside, count):
-    """PCL 1.13 esf.hpp computeESF's classification and binning: raw counts (10, 64), unweighted.
-
-    Rows in the output order A3 in/out/mix, D3 in/out/mix, D2 in/out/mix, D2 ratio; A3 already
-    divided by 32 (PCL adds voxel count / 32.0f, exact in float).
+    Returns (counts, side classes (3 * samples), triple classes (samples)); counts (10, 64) holds
+    the A3 rows (0-2, voxel counts / 32) and the D2 ratio row (9) so far.
+    lci is a 3-D Bresenham along the dominant axis (ties: x, then y, then z) that visits max(l, 1)
+    voxels, l = steps on that axis: the start voxel and the l - 1 after it, so the end voxel is not
+    looked at. The minor-axis moves come from ``walk`` (see _walk_table).
     """
     U = np.uint64
     half = np.float32(0.5)
     f63 = np.float32(63.0)
     counts = np.zeros((10, 64), dtype=np.float64)
-    a3 = np.zeros(3 * 64, dtype=np.int64)
-    d2c = np.empty(3 * samples, dtype=np.int64)
-    d3c = np.empty(samples, dtype=np.int64)
-    for sidx in range(samples):
-        o = U(3 * sidx)
-        for e in range(3):
-            vin = inside[o + U(e)]
-            n = count[o + U(e)]
+    a3 = np.zeros(3 * 64, dtype=np.int64)  # sums of voxel counts; PCL adds count / 32.0f (exact)
+    side_cls = np.empty(3 * samples, dtype=np.int64)
+    tri_cls = np.empty(samples, dtype=np.int64)
+    line_in = np.empty(3, dtype=np.int64)
+    line_n = np.empty(3, dtype=np.int64)
+    for sample in range(samples):
+        o = U(3 * sample)
+        for side in range(3):
+            # sides in PCL's order: (p1, p2), (p1, p3), (p2, p3)
+            u = U(3 * tri[o + U(1 if side == 2 else 0)])
+            w = U(3 * tri[o + U(1 if side == 0 else 2)])
+            ux, uy, uz = vox[u], vox[u + U(1)], vox[u + U(2)]
+            dx = vox[w] - ux
+            dy = vox[w + U(1)] - uy
+            dz = vox[w + U(2)] - uz
+            lx = abs(dx)
+            ly = abs(dy)
+            lz = abs(dz)
+            # Flat grid index (x * 64 + y) * 64 + z: a step moves 4096 on x, 64 on y, 1 on z.
+            sx = -4096 if dx < 0 else 4096
+            sy = -64 if dy < 0 else 64
+            sz = -1 if dz < 0 else 1
+            if lx >= ly and lx >= lz:
+                major, s_major, m_a, s_a, m_b, s_b = lx, sx, ly, sy, lz, sz
+            elif ly >= lx and ly >= lz:
+                major, s_major, m_a, s_a, m_b, s_b = ly, sy, lx, sx, lz, sz
+            else:
+                major, s_major, m_a, s_a, m_b, s_b = lz, sz, ly, sy, lx, sx
+            pos = U((ux * 64 + uy) * 64 + uz)
+            inside = np.int64(lut[pos])
+            row_a = U((major * 64 + m_a) * 64)
+            row_b = U((major * 64 + m_b) * 64)
+            us_major = U(s_major)  # two's complement: adding U(-k) subtracts k
+            us_a = U(s_a)
+            us_b = U(s_b)
+            for step in range(1, major):
+                pos += us_major + U(walk[row_a + U(step)]) * us_a + U(walk[row_b + U(step)]) * us_b
+                inside += lut[pos]
+            count = max(major, 1)
             # PCL 1.13 esf.hpp lci: in (0) if voxel_in >= voxelcount - 1, out (1) if voxel_in <= 7,
             # else mixed (2), whose in-fraction goes to the ratio histogram:
             # h_mix_ratio[pcl_round(ratio * 63)]++ with ratio = (float) voxel_in / voxelcount.
-            if vin >= n - 1:
+            if inside >= count - 1:
                 cls = 0
-            elif vin <= 7:
+            elif inside <= 7:
                 cls = 1
             else:
                 cls = 2
-                counts[9, U(int(math.floor(np.float32(vin) / np.float32(n) * f63 + half)))] += 1.0
-            d2c[o + U(e)] = cls
+                counts[9, U(int(math.floor(np.float32(inside) / np.float32(count) * f63 + half)))] += 1.0
+            side_cls[o + U(side)] = cls
+            line_in[U(side)] = inside
+            line_n[U(side)] = count
         # PCL 1.13 esf.hpp: the triple is out when its three lines hold <= 21 occupied voxels
         # together, in when fewer than 4 of their voxels are empty, else mixed. A3: each angle
         # weighted by the voxel count of the side opposite it (th1 <- side 2-3, th2 <- 1-2, th3 <- 1-3).
-        in_sum = inside[o] + inside[o + U(1)] + inside[o + U(2)]
-        n_sum = count[o] + count[o + U(1)] + count[o + U(2)]
+        in_sum = line_in[0] + line_in[1] + line_in[2]
+        n_sum = line_n[0] + line_n[1] + line_n[2]
         if in_sum <= 21:
             cls = 1
         elif n_sum - in_sum < 4:
             cls = 0
         else:
             cls = 2
-        d3c[U(sidx)] = cls
-        a3[U(64 * cls + th[o])] += count[o + U(2)]
-        a3[U(64 * cls + th[o + U(1)])] += count[o]
-        a3[U(64 * cls + th[o + U(2)])] += count[o + U(1)]
-
-    # PCL 1.13 esf.hpp: D2 and D3 are binned against the largest sampled value,
-    # index = (int) pcl_round(v / max * 63) in float.
-    maxd2 = np.float32(0.0)
-    for i in range(3 * samples):
-        maxd2 = max(maxd2, d2v[i])
-    maxd3 = np.float32(0.0)
-    for i in range(samples):
-        maxd3 = max(maxd3, d3v[i])
-    for i in range(samples):
-        b3 = int(math.floor(d3v[i] / maxd3 * f63 + half))
-        if 0 <= b3 < 64:
-            counts[3 + d3c[i], b3] += 1.0
-    for i in range(3 * samples):
-        counts[6 + d2c[i], int(math.floor(d2v[i] / maxd2 * f63 + half))] += 1.0
+        tri_cls[U(sample)] = cls
+        a3[U(64 * cls + th[o])] += line_n[2]
+        a3[U(64 * cls + th[o + U(1)])] += line_n[0]
+        a3[U(64 * cls + th[o + U(2)])] += line_n[1]
     for cls in range(3):
         for t in range(64):
             counts[cls, t] = a3[64 * cls + t] / 32.0
+    return counts, side_cls, tri_cls
+
+
+@numba.njit(cache=True)
+def _bin_lengths(counts, d2v, side_cls, d3v, tri_cls):
+    """PCL 1.13 esf.hpp: D2 and D3 binned against the largest sampled value, index =
+    (int) pcl_round(v / max * 63) in float, into counts rows 3-5 (D3) and 6-8 (D2) by class."""
+    half = np.float32(0.5)
+    f63 = np.float32(63.0)
+    maxd2 = np.float32(0.0)
+    for i in range(d2v.shape[0]):
+        maxd2 = max(maxd2, d2v[i])
+    maxd3 = np.float32(0.0)
+    for i in range(d3v.shape[0]):
+        maxd3 = max(maxd3, d3v[i])
+    for i in range(d3v.shape[0]):
+        b3 = int(math.floor(d3v[i] / maxd3 * f63 + half))
+        if 0 <= b3 < 64:
+            counts[3 + tri_cls[i], b3] += 1.0
+    for i in range(d2v.shape[0]):
+        counts[6 + side_cls[i], int(math.floor(d2v[i] / maxd2 * f63 + half))] += 1.0
     return counts
 
 
@@ -553,7 +560,8 @@ def _as_cloud(points: np.ndarray) -> np.ndarray:
     if not np.isfinite(arr).all():
         bad = int((~np.isfinite(arr).all(axis=1)).sum())
         raise ValueError(f"esf: {bad} of {len(arr)} points are NaN or inf")
-    pts = np.ascontiguousarray(arr, dtype=np.float32)
+    with np.errstate(over="ignore"):  # values beyond float32 become inf here and are caught next
+        pts = np.ascontiguousarray(arr, dtype=np.float32)
     if not np.isfinite(pts).all():
         raise ValueError("esf: coordinates exceed the float32 range PCL computes in")
     return pts
@@ -570,27 +578,22 @@ def esf(points: np.ndarray, *, seed: int) -> np.ndarray:
     seed = operator.index(seed) & 0xFFFFFFFF  # srand takes an unsigned int
     pts = _as_cloud(points)
     status, xyz = _scaled_cloud(pts, _COLLINEAR_TOL)
-    if status == _OK:
-        accepted, tri, th, d2v, d3v = _sample(
-            xyz, seed, SAMPLES, MAX_DRAWS_PER_SAMPLE * SAMPLES, _ANGLE_TOP, _ANGLE_EDGE, _ANGLE_TABLE_OK
-        )
-        if accepted < SAMPLES:
-            status = _BUDGET
-    if status == _OK:
-        vox, lut = _voxelize(xyz)
-        inside, count = _walk_lines(tri, 3 * SAMPLES, vox, lut, _WALK)
-        counts = _histograms(SAMPLES, th, d2v, d3v, inside, count)
     if status == _FEW_DISTINCT:
         raise ValueError(f"esf: need at least 3 distinct points, the {len(pts)} points have fewer")
     if status == _BAD_RANGE:
         raise ValueError("esf: the cloud's extent is zero or beyond the float32 range PCL computes in")
     if status == _COLLINEAR:
         raise ValueError(f"esf: all {len(pts)} points are collinear, so every triangle is flat")
-    if status == _BUDGET:
+    max_draws = MAX_DRAWS_PER_SAMPLE * SAMPLES
+    accepted, tri, th, d2v, d3v = _sample(xyz, seed, SAMPLES, max_draws, _ANGLE_TOP, _ANGLE_EDGE, _ANGLE_TABLE_OK)
+    if accepted < SAMPLES:
         raise ValueError(
-            f"esf: only {accepted} of {SAMPLES} non-flat point triples in {MAX_DRAWS_PER_SAMPLE * SAMPLES} draws"
+            f"esf: only {accepted} of {SAMPLES} non-flat point triples in {max_draws} draws"
             " (cloud nearly collinear or mostly duplicate points)"
         )
+    vox, lut = _voxelize(xyz)
+    counts, side_cls, tri_cls = _lines_and_classes(SAMPLES, tri, th, vox, lut, _WALK)
+    counts = _bin_lengths(counts, d2v, side_cls, d3v, tri_cls)
     hist = counts.ravel() * _WEIGHTS
     # PCL 1.13 esf.hpp: hist[i] /= sum(hist).
     return hist / hist.sum()

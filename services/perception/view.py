@@ -36,8 +36,9 @@ def panels(index: EntityIndex) -> list[Panel]:
                                             name=f"{inst} mask"))
         scene = [f"+ /{inst}/{Topic.CLOUD}"]
         for sim in _camera_workers(index):
-            scene += [f"+ /{sim}/{Topic.SCENE}/**", f"+ /{sim}/{Topic.TF}/**", f"+ /{sim}/{_CAMERAS}/**",
-                      f"- /{sim}/{_CAMERAS}/*/depth"]
+            scene += [f"+ /{sim}/{Topic.SCENE}/**", f"+ /{sim}/{Topic.TF}/**", f"+ /{sim}/{_CAMERAS}/**"]
+            # the depth image as a cloud would hide the T-shirt's (entity filters take no inner wildcard)
+            scene += [f"- /{sim}/{_CAMERAS}/{cam}/depth" for cam in index.children(f"{sim}/{_CAMERAS}")]
         cloud = rrb.Spatial3DView(origin="/", contents=scene, name=f"{inst}: T-shirt cloud")
         charts = [rrb.BarChartView(origin=f"{feats}/{name}", name=title)
                   for name, title in (("esf", "ESF (640 bins)"), ("vfh", "VFH (308 bins)")) if index.has(f"{inst}/{Topic.FEATURES}/{name}")]
