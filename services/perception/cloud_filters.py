@@ -215,9 +215,18 @@ def _mean_knn_grid(points, k, lo, cell, cells, dims, key, order):
         while j1 < n and key[order[j1]] == key[order[j0]]:
             j1 += 1
         m = _gather(c0[0], c0[1], c0[2], 1, dims, start, sx, sy, sz, bx, by, bz)
+        prev_r = -1.0  # the previous point of this cell: its k-th distance bounds this one's
+        qx = qy = qz = 0.0
         for jj in range(j0, j1):
             i = order[jj]
             px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+            # Triangle inequality: the k + 1 points within prev_r of the previous point q lie within
+            # prev_r + |p - q| of p, so nothing farther can be among p's k + 1 nearest. Keeping only
+            # candidates inside that radius makes the selection 3-4x shorter.
+            bound = np.inf
+            if prev_r >= 0.0:
+                bound = prev_r + np.sqrt((px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2)
+                bound = bound * (1.0 + 1e-5) + 1e-9  # float32 distances against a float64 bound
             ring = 1
             mm = m
             while True:
@@ -225,29 +234,40 @@ def _mean_knn_grid(points, k, lo, cell, cells, dims, key, order):
                     # Only candidates within the guard sphere can be proven nearest: keep those (FLANN's
                     # float32 squared distances); k + 1 of them or more and the k + 1 smallest are exact.
                     g = _guard(points[i], c0, ring, dims, lo, cell)
-                    g2 = np.float32(min(g * g, 3.0e38))
-                    inside = 0
-                    for t in range(mm):
-                        dx = bx[t] - px
-                        dy = by[t] - py
-                        dz = bz[t] - pz
-                        dd = dx * dx + dy * dy + dz * dz
-                        d2[inside] = dd
-                        inside += 1 if dd <= g2 else 0
+                    inside = _within(bx, by, bz, mm, px, py, pz, np.float32(min(min(g, bound) ** 2, 3.0e38)), d2)
+                    if inside < k + 1 and bound < g:  # rounding at the bound: take the whole guard sphere
+                        inside = _within(bx, by, bz, mm, px, py, pz, np.float32(min(g * g, 3.0e38)), d2)
                     if inside >= k + 1:
-                        _select(d2, inside, k)  # d2[:k + 1] now holds the k + 1 smallest
+                        kth = _select(d2, inside, k)  # d2[:k + 1] now holds the k + 1 smallest
                         # The point itself (0) is among them and adds nothing: PCL's sum over k = 1..k.
                         total = 0.0
                         for t in range(k + 1):
                             total += np.sqrt(d2[t])
                         out[i] = np.float32(total / k)
+                        prev_r = np.sqrt(np.float64(kth))
+                        qx, qy, qz = px, py, pz
                         break
                 ring += 1  # this point's k-th neighbour may lie beyond the block: widen it (own copy)
+                bound = np.inf
                 mm = _gather(c0[0], c0[1], c0[2], ring, dims, start, sx, sy, sz, bx, by, bz)
             if ring > 1:
                 m = _gather(c0[0], c0[1], c0[2], 1, dims, start, sx, sy, sz, bx, by, bz)  # the cell's block again
         j0 = j1
     return out
+
+
+@numba.njit(cache=True)
+def _within(bx, by, bz, m, px, py, pz, r2, d2):
+    """Squared distances (float32) from p of the candidates within r2, packed into d2; returns their count."""
+    inside = 0
+    for t in range(m):
+        dx = bx[t] - px
+        dy = by[t] - py
+        dz = bz[t] - pz
+        dd = dx * dx + dy * dy + dz * dz
+        d2[inside] = dd
+        inside += 1 if dd <= r2 else 0
+    return inside
 
 
 @numba.njit(cache=True)

@@ -1,4 +1,4 @@
-"""Normals and VFH: an (N, 3) float cloud in metres in -> PCL 1.13's per-point normals (N, 3) or its 308-bin Viewpoint Feature Histogram (float64) out.
+"""Normals and VFH: an (N, 3) float cloud in metres in -> PCL 1.13's normals (N, 3) or its 308-bin VFH (float64) out.
 
 Follows PCL 1.13's ``pcl::NormalEstimation`` (radius search) and ``pcl::VFHEstimation`` (default
 options) step for step, in float32 wherever PCL computes in float, so that bins agree with PCL's:
@@ -12,7 +12,10 @@ common/impl/eigen.hpp):
 2. Fewer than 3 neighbours: the normal and the curvature are NaN.
 3. ``computeMeanAndCovarianceMatrix``: float sums of the neighbours' coordinates and products,
    shifted by the first neighbour (the query point, since PCL's KdTree returns them sorted by
-   distance), divided by the count; covariance = E[xy] - E[x]E[y].
+   distance), divided by the count; covariance = E[xy] - E[x]E[y]. PCL adds them in order of
+   distance, we in grid order: the last bits of the normals differ (<= ~1e-6), the VFH bins did not
+   on any test cloud, and no per-point sort is paid for (a sorted version was bit-identical to PCL
+   and ~20% slower).
 4. ``eigen33``: scale the matrix by its largest |entry|, the smallest root of the characteristic
    cubic in closed form (0 when |det| < FLT_EPSILON or the root comes out <= 0: PCL then solves the
    quadratic and takes its root 0), the eigenvector = the longest cross product of two rows of
@@ -22,11 +25,15 @@ common/impl/eigen.hpp):
 
 VFH (features/impl/vfh.hpp, features/src/pfh.cpp ``computePairFeatures``):
 
+0. Points whose normal is undefined (NaN in any component) are left out first: PCL's VFH would
+   bin every normal it is given, and a NaN one goes through floor(NaN) -> integer (undefined).
+   N below is the number of points kept.
 1. Centroid: float mean of the points, with w = 1. Normal centroid: float mean of the normals,
-   *not* renormalised.
+   *not* renormalised (nor are given normals).
 2. For every point, ``computePairFeatures(centroid, normal centroid, point, normal)`` -> f1 (an angle
-   in [-pi, pi]), f2, f3 (cosines in [-1, 1]), f4 (a distance); a point at the centroid, or on the
-   line through it along the frame's axis, is skipped (but still counted in the normalisation).
+   in [-pi, pi]), f2, f3 (cosines in [-1, 1]), f4 (a distance); a point exactly at the centroid, or
+   whose offset from it is parallel to the frame's first normal, is skipped (but still counted in the
+   normalisation).
 3. Each of f1, f2, f3 goes to bin floor(45 * (f + pi) / (2 pi)), clamped to [0, 44]: f2 and f3 therefore
    only reach bins 15..29. Each point adds 100 / (N - 1) (float), so each sums to 100 N / (N - 1).
 4. f4 is not binned: VFH's size component is off by default, so bins 135..179 stay 0.
@@ -39,10 +46,9 @@ VFH (features/impl/vfh.hpp, features/src/pfh.cpp ``computePairFeatures``):
 Output order: f1 (45), f2 (45), f3 (45), f4 (45, zeros), viewpoint (128), as PCL's VFHSignature308.
 
 Coordinates, viewpoint and normals are rounded to float32 first, as a pcl::PointXYZ / pcl::Normal
-cloud stores them. The neighbour search is a uniform grid (cells of one radius) in numba, with
-PCL's exact float32 inclusion rule (faster here than scipy's cKDTree, whose pair query alone takes
-longer than the whole budget). Neighbours are visited in PCL's order (sorted by float distance,
-then index), so the float sums are PCL's own.
+cloud stores them. The neighbour search is a uniform grid (cells of one radius) in numba with PCL's
+exact float32 inclusion rule, not scipy's cKDTree: its pair query alone (query_pairs, ~2.8 ms for
+1,500 points here) takes longer than the whole 2.7 ms budget.
 
 Bad input raises ValueError with one line (the perception service catches it and publishes an
 empty result): points not of shape (N, 3), empty, fewer than 3 points, NaN or inf coordinates or
@@ -64,7 +70,6 @@ NR_BINS_VP = 128  # PCL 1.13 features/vfh.h: nr_bins_vp_ (128)
 OUTPUT_SIZE = 4 * NR_BINS_F + NR_BINS_VP  # 308, pcl::VFHSignature308
 MIN_NEIGHBOURS = 3  # PCL 1.13 features/normal_3d.h computePointNormal: indices.size () < 3 -> NaN
 
-_SORT_BUCKETS = 64  # buckets of the per-query neighbour sort (~30 neighbours at 1 cm spacing, 3 cm radius)
 _F32_MAX = float(np.finfo(np.float32).max)
 # A cloud whose points all lie within this fraction of its size or coordinates (or of 1 mm, the
 # largest) of one line is collinear: float32 rounding alone moves points off a line by ~6e-8 of
@@ -226,14 +231,18 @@ def _eigen33(m00, m01, m02, m11, m12, m22):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _point_normal(pts, nb_i, count, qx, qy, qz, vp):
-    """Normal and curvature of one point from its neighbours nb_i[:count] in PCL's order (float32)."""
-    # PCL 1.13 common/impl/centroid.hpp computeMeanAndCovarianceMatrix: shifted by K = the first
-    # neighbour, nine float sums, divided by the count.
-    k = nb_i[0]
-    kx = pts[k, 0]
-    ky = pts[k, 1]
-    kz = pts[k, 2]
+def _point_normal(cand_x, cand_y, cand_z, nb, count, qx, qy, qz, vp):
+    """Normal and curvature of the point q from its neighbours cand_*[nb[:count]] (float32)."""
+    # PCL 1.13 common/impl/centroid.hpp computeMeanAndCovarianceMatrix: nine float sums of the
+    # neighbours shifted by K = the first neighbour PCL's sorted KdTree returns, which is the query
+    # point itself (distance 0; a coincident duplicate has the same coordinates), divided by the
+    # count. (PCL's default tree, when none is set, is unsorted: K is then some other neighbour.)
+    # PCL adds them in order of distance; we add them in grid order, which changes only the last
+    # bits of the normals (<= ~1e-6 on the test clouds; the VFH bins were identical) and saves a
+    # per-point sort (~20% of the run time).
+    kx = qx
+    ky = qy
+    kz = qz
     a0 = _F0
     a1 = _F0
     a2 = _F0
@@ -244,10 +253,10 @@ def _point_normal(pts, nb_i, count, qx, qy, qz, vp):
     a7 = _F0
     a8 = _F0
     for t in range(count):
-        j = nb_i[t]
-        x = pts[j, 0] - kx
-        y = pts[j, 1] - ky
-        z = pts[j, 2] - kz
+        c = nb[t]
+        x = cand_x[c] - kx
+        y = cand_y[c] - ky
+        z = cand_z[c] - kz
         a0 += x * x
         a1 += x * y
         a2 += x * z
@@ -302,15 +311,8 @@ def _normals_kernel(pts, radius, vp):
     cand_x = np.empty(n, np.float32)
     cand_y = np.empty(n, np.float32)
     cand_z = np.empty(n, np.float32)
-    cand_i = np.empty(n, np.int64)
     d2 = np.empty(n, np.float32)
-    d2_bits = d2.view(np.int32)
-    keys = np.empty(n + 1, np.int64)
-    kept_d2 = np.empty(n + 1, np.float32)
-    sorted_keys = np.empty(n, np.int64)
-    fill = np.zeros(_SORT_BUCKETS + 1, np.int64)
-    bucket_scale = _SORT_BUCKETS / max(np.float64(r2), 1e-300)
-    nb_i = np.empty(n, np.int64)
+    nb = np.empty(n + 1, np.int64)
     ncell = dims[0] * dims[1] * dims[2]
     for cell in range(ncell):
         if start[cell] == start[cell + 1]:
@@ -329,7 +331,6 @@ def _normals_kernel(pts, radius, vp):
                     cand_x[m] = pts[j, 0]
                     cand_y[m] = pts[j, 1]
                     cand_z[m] = pts[j, 2]
-                    cand_i[m] = j
                     m += 1
         for q in range(start[cell], start[cell + 1]):
             i = order[q]
@@ -346,40 +347,17 @@ def _normals_kernel(pts, radius, vp):
                 e += dz * dz
                 d2[t] = e
             count = 0
-            for t in range(m):
-                # Branch-free compaction of (float bits of d2, index): non-negative floats order as
-                # their bit patterns, so the int64 key sorts as FLANN's (distance, index).
-                keys[count] = (np.int64(d2_bits[t]) << 32) | cand_i[t]
-                kept_d2[count] = d2[t]
+            for t in range(m):  # branch-free compaction of the neighbours
+                nb[count] = t
                 # flann RadiusResultSet::addPoint: if (dist < radius_) -- strict
                 count += d2[t] < r2
-            # Sort the keys: a counting sort into buckets of equal d2 width (on a surface d2 is about
-            # uniform, so ~1 key a bucket), then an insertion sort that only has in-bucket swaps left.
-            fill[:] = 0
-            for t in range(count):
-                fill[min(np.int64(kept_d2[t] * bucket_scale), _SORT_BUCKETS - 1) + 1] += 1
-            for bkt in range(_SORT_BUCKETS):
-                fill[bkt + 1] += fill[bkt]
-            for t in range(count):
-                bkt = min(np.int64(kept_d2[t] * bucket_scale), _SORT_BUCKETS - 1)
-                sorted_keys[fill[bkt]] = keys[t]
-                fill[bkt] += 1
-            for t in range(1, count):
-                key = sorted_keys[t]
-                p = t
-                while p > 0 and sorted_keys[p - 1] > key:
-                    sorted_keys[p] = sorted_keys[p - 1]
-                    p -= 1
-                sorted_keys[p] = key
-            for t in range(count):
-                nb_i[t] = sorted_keys[t] & 0xFFFFFFFF
             if count < MIN_NEIGHBOURS:
                 normals[i, 0] = _FNAN
                 normals[i, 1] = _FNAN
                 normals[i, 2] = _FNAN
                 curvature[i] = _FNAN
                 continue
-            nx, ny, nz, curv = _point_normal(pts, nb_i, count, qx, qy, qz, vp)
+            nx, ny, nz, curv = _point_normal(cand_x, cand_y, cand_z, nb, count, qx, qy, qz, vp)
             normals[i, 0] = nx
             normals[i, 1] = ny
             normals[i, 2] = nz
@@ -400,8 +378,10 @@ def _dot4(ax, ay, az, aw, bx, by, bz, bw):
 @numba.njit(cache=True, error_model="numpy")
 def _feature_bin(f, nr_bins):
     """PCL 1.13 features/impl/vfh.hpp: floor (nr_bins * ((f + M_PI) * d_pi_)) in double, clamped."""
-    raw = math.floor(nr_bins * ((np.float64(f) + math.pi) * _D_PI))
-    return min(max(raw, 0), nr_bins - 1)
+    x = nr_bins * ((np.float64(f) + math.pi) * _D_PI)
+    if not x >= 0.0:  # below the range, or NaN (absurd normals only; C++ would cast NaN, UB): bin 0
+        return 0
+    return min(math.floor(x), nr_bins - 1)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -502,9 +482,8 @@ def _vfh_kernel(pts, nrm, vp):
     base = 4 * NR_BINS_F
     for i in range(n):
         d = _dot4(nrm[i, 0], nrm[i, 1], nrm[i, 2], _F0, dx, dy, dz, dw)
-        alpha = (np.float64(d) + 1.0) * 0.5
-        fi = math.floor(alpha * NR_BINS_VP)
-        fi = min(max(fi, 0), NR_BINS_VP - 1)
+        x = (np.float64(d) + 1.0) * 0.5 * NR_BINS_VP  # alpha * hist_vp_.size (), in double
+        fi = min(math.floor(x), NR_BINS_VP - 1) if x >= 0.0 else 0  # clamped (NaN: 0, as above)
         hist[base + fi] += vp_incr
     return hist.astype(np.float64)
 
@@ -670,9 +649,10 @@ def vfh(points, *, radius: float = 0.03, viewpoint=(0.0, 0.0, 0.0), normals=None
             raise ValueError("vfh: normals must be an (N, 3) array of numbers") from None
         if given.shape != pts.shape:
             raise ValueError(f"vfh: normals must have the points' shape {pts.shape}, got {given.shape}")
-        if np.isinf(given).any():
-            raise ValueError("vfh: normals contain inf (use NaN rows for undefined normals)")
-        nrm = np.ascontiguousarray(given, dtype=np.float32)
+        with np.errstate(over="ignore"):  # beyond float32 becomes inf, refused next
+            nrm = np.ascontiguousarray(given, dtype=np.float32)  # a pcl::Normal holds floats
+        if np.isinf(nrm).any():
+            raise ValueError("vfh: normals contain inf or exceed float32 (use NaN rows for undefined normals)")
     defined = ~np.isnan(nrm).any(axis=1)
     kept = int(defined.sum())
     if kept < 3:
