@@ -68,9 +68,27 @@ def voxel_grid(points: np.ndarray, *, leaf: float) -> np.ndarray:
     if linear is None:
         # PCL warns and returns the input unchanged; a caller of this function wants to know.
         raise ValueError(f"voxel_grid: leaf {leaf} m is too small for a cloud spanning {span.tolist()} voxels")
-    # numpy's sort (numba's is 4x slower here), then one numba pass over it: np.unique + np.bincount
-    # took 1.5 ms on 5,000 points here, 3x PCL.
-    return _voxel_centroids(pts, linear, np.argsort(linear))
+    # The voxels in PCL's order (ascending linear index): a counting sort when the grid is small against
+    # the cloud, else numpy's argsort (numba's is 4x slower here; on a cloth's 5,600 points in 140,000
+    # voxels the counting sort took 0.24 ms, argsort 0.16); then one numba pass. np.unique +
+    # np.bincount took 1.5 ms on those points, 3x PCL.
+    cells = int(np.prod(span))
+    order = _counting_order(linear, cells) if cells <= 8 * len(pts) else np.argsort(linear)
+    return _voxel_centroids(pts, linear, order)
+
+
+@numba.njit(cache=True)
+def _counting_order(linear, cells):
+    start = np.zeros(cells + 1, np.int32)
+    for key in linear:
+        start[key + 1] += 1
+    for c in range(cells):
+        start[c + 1] += start[c]
+    order = np.empty(len(linear), np.int64)
+    for i in range(len(linear)):
+        order[start[linear[i]]] = i
+        start[linear[i]] += 1
+    return order
 
 
 def _voxel_keys(pts: np.ndarray, inv: np.float32) -> tuple[np.ndarray | None, np.ndarray]:

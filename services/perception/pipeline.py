@@ -233,12 +233,19 @@ class Deprojector:
             self._key = key
         return self._ray_x, self._ray_y
 
-    def __call__(self, depth: np.ndarray, mask: np.ndarray, K: np.ndarray) -> np.ndarray:
-        """(N, 3) float32 points (x right, y down, z forward, metres) of the masked pixels."""
-        rx, ry = self.rays(K, depth.shape)
+    def __call__(self, depth: np.ndarray, mask: np.ndarray, K: np.ndarray, *, origin: tuple[int, int] = (0, 0),
+                 image_shape: tuple[int, int] | None = None) -> np.ndarray:
+        """(N, 3) float32 points (x right, y down, z forward, metres) of the masked pixels.
+
+        ``depth`` and ``mask`` may be a crop, whose top-left pixel is ``origin`` (x, y), of an image of ``image_shape``."""
+        rx, ry = self.rays(K, image_shape or depth.shape)
         v, u = np.nonzero(mask)
         z = depth[v, u].astype(np.float32, copy=False)
-        return np.stack([rx[u] * z, ry[v] * z, z], axis=1)
+        out = np.empty((len(z), 3), np.float32)
+        np.multiply(rx[u + origin[0]], z, out=out[:, 0])
+        np.multiply(ry[v + origin[1]], z, out=out[:, 1])
+        out[:, 2] = z
+        return out
 
 
 class Pipeline:
@@ -345,7 +352,7 @@ class Pipeline:
             valid = (roi_bp >= self.p.backproject_min) & (roi_d >= lo) & (roi_d <= hi)  # NaN and inf fail both
         mask = empty.copy()
         mask[y:y + bh, x:x + bw][valid] = 255
-        raw = self.deproject(frame.depth, mask, frame.K)
+        raw = self.deproject(roi_d, valid, frame.K, origin=(x, y), image_shape=(h, w))  # only the box is searched
         t = lap("mask_deproject", t)
         if len(raw) <= self.p.sor_k:
             return self._empty(frame, mask, self.box, tracking, f"{len(raw)} masked points with valid depth", times, t0,

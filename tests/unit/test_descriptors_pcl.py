@@ -19,7 +19,6 @@ from scipy.spatial import cKDTree
 
 from tests.pcl import PclReference, PclTimeout, PclUnavailable, clouds
 
-ROOT = Path(__file__).resolve().parents[2]
 CLOUD_NAMES = list(clouds.CLOUDS)
 OUTLIERS = 30  # sparse points scattered around each cloud: SOR removes them, their normals are NaN
 SOR = dict(k=50, std_mul=1.0)
@@ -40,13 +39,8 @@ def pcl() -> PclReference:
 
 @pytest.fixture(scope="module")
 def ours():
-    try:
-        from services.perception import descriptors
-    except ImportError as e:
-        kernels = ("cloud_filters.py", "vfh.py", "esf.py")
-        if not all((ROOT / "services/perception" / k).exists() for k in kernels):
-            pytest.skip(f"services.perception.descriptors is not written yet: {e}")
-        raise
+    from services.perception import descriptors
+
     return descriptors
 
 

@@ -243,3 +243,19 @@ def test_calibrate_query_answers_with_the_model_or_a_coded_error(frames, service
     _put_frame(bus, frames[1], stamp=6)  # still serving, with the model learned from the box
     _wait(lambda: len(_outputs(bus, keys.Topic.FEATURES, perception_pb2.ClothFeatures)) == 2)
     assert len(_outputs(bus, keys.Topic.FEATURES, perception_pb2.ClothFeatures)[-1].esf) == 640
+
+
+def test_a_collinear_cloud_gives_an_empty_result_with_the_reason_and_the_next_frame_works(frames):
+    f = frames[0]
+    pipe = Pipeline()
+    assert pipe.process(_frame(f)).esf is not None
+    # only one image row of the shirt has depth, all at one distance: its points lie on one line
+    depth = np.zeros_like(f.depth)
+    ys, xs = np.nonzero(f.cloth)
+    row = int(np.median(ys))
+    cols = xs[ys == row]
+    depth[row, cols] = 1.8
+    r = pipe.process(_frame(f, depth=depth))
+    assert r.esf is None and r.vfh is None and "collinear" in r.empty_reason, r.empty_reason
+    assert len(r.cloud) >= pipe.p.min_points  # the cloud itself is kept and published
+    assert pipe.process(_frame(f)).esf is not None
