@@ -78,12 +78,19 @@ def voxel_grid(points: np.ndarray, *, leaf: float) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _counting_order(linear, cells):
-    start = np.zeros(cells + 1, np.int32)
-    for key in linear:
-        start[key + 1] += 1
-    for c in range(cells):
+def cell_starts(key, ncell):
+    """(ncell + 1,) offsets: the points of cell c are positions start[c]:start[c + 1] of the order by ``key``."""
+    start = np.zeros(ncell + 1, np.int64)
+    for i in range(len(key)):
+        start[key[i] + 1] += 1
+    for c in range(ncell):
         start[c + 1] += start[c]
+    return start
+
+
+@numba.njit(cache=True)
+def _counting_order(linear, cells):
+    start = cell_starts(linear, cells)
     order = np.empty(len(linear), np.int64)
     for i in range(len(linear)):
         order[start[linear[i]]] = i
@@ -208,12 +215,7 @@ def _guard(p, c, ring, dims, lo, cell):
 @numba.njit(cache=True)
 def _mean_knn_grid(points, k, lo, cell, cells, dims, key, order):
     n = points.shape[0]
-    ncell = dims[0] * dims[1] * dims[2]
-    start = np.zeros(ncell + 1, np.int64)
-    for i in range(n):
-        start[key[i] + 1] += 1
-    for c in range(ncell):
-        start[c + 1] += start[c]
+    start = cell_starts(key, dims[0] * dims[1] * dims[2])
     sx = np.empty(n, np.float32)
     sy = np.empty(n, np.float32)
     sz = np.empty(n, np.float32)

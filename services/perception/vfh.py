@@ -65,6 +65,8 @@ import math
 import numba
 import numpy as np
 
+from services.perception.cloud_filters import cell_starts
+
 NR_BINS_F = 45  # PCL 1.13 features/vfh.h: nr_bins_f_ ({45, 45, 45, 45})
 NR_BINS_VP = 128  # PCL 1.13 features/vfh.h: nr_bins_vp_ (128)
 OUTPUT_SIZE = 4 * NR_BINS_F + NR_BINS_VP  # 308, pcl::VFHSignature308
@@ -130,12 +132,7 @@ def _build_grid(pts, cell):
             c = np.int64(math.floor((np.float64(pts[i, a]) - lo[a]) / cell))
             cx[i, a] = min(max(c, 0), dims[a] - 1)
         key[i] = (cx[i, 0] * dims[1] + cx[i, 1]) * dims[2] + cx[i, 2]
-    ncell = dims[0] * dims[1] * dims[2]
-    start = np.zeros(ncell + 1, np.int64)
-    for i in range(n):
-        start[key[i] + 1] += 1
-    for c in range(ncell):
-        start[c + 1] += start[c]
+    start = cell_starts(key, dims[0] * dims[1] * dims[2])
     fill = start[:-1].copy()
     order = np.empty(n, np.int64)
     for i in range(n):  # counting sort, stable: ascending point index within each cell

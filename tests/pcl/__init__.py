@@ -351,6 +351,19 @@ class PclReference:
         return PipelineResult(outputs, ms, times, info)
 
 
+def reference_for_tests() -> PclReference:
+    """The reference for a test: built, or the test fails when we are root with apt-get (scripts/setup.sh test
+    should have installed PCL) and skips, with the reason, otherwise."""
+    import pytest
+
+    try:
+        return PclReference.build()
+    except PclUnavailable as e:
+        if os.geteuid() == 0 and shutil.which("apt-get"):
+            pytest.fail(f"PCL reference unavailable although we are root with apt-get: {e}")
+        pytest.skip(f"PCL reference unavailable: {e}")
+
+
 def _vp(viewpoint) -> str:
     v = [float(x) for x in viewpoint]
     if len(v) != 3:

@@ -8,8 +8,6 @@ the tests fail if we are root with apt-get (setup should have installed it) and 
 from __future__ import annotations
 
 import functools
-import os
-import shutil
 import time
 from pathlib import Path
 
@@ -17,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from tests.pcl import PclReference, PclTimeout, PclUnavailable, clouds
+from tests.pcl import PclReference, PclTimeout, clouds, reference_for_tests
 
 CLOUD_NAMES = list(clouds.CLOUDS)
 OUTLIERS = 30  # sparse points scattered around each cloud: SOR removes them, their normals are NaN
@@ -29,12 +27,7 @@ VIEWPOINT = (0.0, 0.0, 0.0)
 
 @pytest.fixture(scope="module")
 def pcl() -> PclReference:
-    try:
-        return PclReference.build()
-    except PclUnavailable as e:
-        if os.geteuid() == 0 and shutil.which("apt-get"):
-            pytest.fail(f"PCL reference unavailable although we are root with apt-get: {e}")
-        pytest.skip(f"PCL reference unavailable: {e}")
+    return reference_for_tests()
 
 
 @pytest.fixture(scope="module")

@@ -7,15 +7,13 @@ grid (about 2,000 points), and the descriptors of the zero-mean cloud seen from 
 
 from __future__ import annotations
 
-import os
-import shutil
 
 import numpy as np
 import pytest
 
 from services.perception import descriptors
 from services.perception.pipeline import Frame, Pipeline, PipelineParams
-from tests.pcl import PclReference, PclUnavailable
+from tests.pcl import PclReference, reference_for_tests
 from tests.perception_frames import rendered_frames
 
 P = PipelineParams()
@@ -23,12 +21,7 @@ P = PipelineParams()
 
 @pytest.fixture(scope="module")
 def pcl() -> PclReference:
-    try:
-        return PclReference.build()
-    except PclUnavailable as e:
-        if os.geteuid() == 0 and shutil.which("apt-get"):
-            pytest.fail(f"PCL reference unavailable although we are root with apt-get: {e}")
-        pytest.skip(f"PCL reference unavailable: {e}")
+    return reference_for_tests()
 
 
 @pytest.fixture(scope="module")
