@@ -34,7 +34,8 @@ from common.service import Service
 from services.perception import descriptors
 from services.perception.pipeline import CalibrationError, Frame, FrameError, Pipeline, PipelineParams, Result
 
-_PARTS = {"depth": "depth", "rgb": "rgb", "info": "info"}
+_PARTS = ("depth", "rgb", "info")
+"""the streams of one camera that make a frame"""
 PENDING_FRAMES = 8
 """incomplete frames kept per worker (a part lost in transit must not hold memory forever)"""
 
