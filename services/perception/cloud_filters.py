@@ -68,12 +68,10 @@ def voxel_grid(points: np.ndarray, *, leaf: float) -> np.ndarray:
     if linear is None:
         # PCL warns and returns the input unchanged; a caller of this function wants to know.
         raise ValueError(f"voxel_grid: leaf {leaf} m is too small for a cloud spanning {span.tolist()} voxels")
-    # The voxels in PCL's order (ascending linear index): a counting sort when the grid is small against
-    # the cloud, else numpy's argsort (numba's is 4x slower here; on a cloth's 5,600 points in 140,000
-    # voxels the counting sort took 0.24 ms, argsort 0.16); then one numba pass. np.unique +
-    # np.bincount took 1.5 ms on those points, 3x PCL.
-    cells = int(np.prod(span))
-    order = _counting_order(linear, cells) if cells <= 8 * len(pts) else np.argsort(linear)
+    # The voxels in PCL's order (ascending linear index) by a stable radix sort on 11-bit digits (numba):
+    # on a cloth's 5,600 points in 140,000 voxels numpy's argsort took 0.16 ms, a counting sort over
+    # the voxels 0.24 ms, numba's own argsort 4x numpy's; np.unique + np.bincount for the whole stage 1.5 ms.
+    order = _radix_order(linear, int(np.prod(span)) - 1)
     return _voxel_centroids(pts, linear, order)
 
 
@@ -89,12 +87,25 @@ def cell_starts(key, ncell):
 
 
 @numba.njit(cache=True)
-def _counting_order(linear, cells):
-    start = cell_starts(linear, cells)
-    order = np.empty(len(linear), np.int64)
-    for i in range(len(linear)):
-        order[start[linear[i]]] = i
-        start[linear[i]] += 1
+def _radix_order(keys, top):
+    """The stable order that sorts non-negative ``keys`` (all <= ``top``): LSD radix sort, 11 bits a pass."""
+    n = len(keys)
+    order = np.arange(n)
+    spare = np.empty(n, np.int64)
+    count = np.empty(2049, np.int64)
+    shift = 0
+    while (top >> shift) > 0 or shift == 0:
+        count[:] = 0
+        for i in range(n):
+            count[((keys[order[i]] >> shift) & 2047) + 1] += 1
+        for d in range(2048):
+            count[d + 1] += count[d]
+        for i in range(n):
+            d = (keys[order[i]] >> shift) & 2047
+            spare[count[d]] = order[i]
+            count[d] += 1
+        order, spare = spare, order
+        shift += 11
     return order
 
 
