@@ -62,9 +62,8 @@ def ours(stage: str, x: dict, p: PipelineParams) -> float:
     t0 = time.perf_counter()
     if stage == "outlier_removal":
         descriptors.statistical_outlier_removal(x["raw"], k=p.sor_k, std_mul=p.sor_std_mul)
-    elif stage == "voxel_grid":
-        cloud = descriptors.voxel_grid(x["inliers"], leaf=p.leaf_m)
-        cloud - cloud.astype(np.float64).mean(axis=0)  # the zero mean is part of our stage's time
+    elif stage == "voxel_grid":  # as PCL's VoxelGrid: the zero mean after it is timed by the pipeline
+        descriptors.voxel_grid(x["inliers"], leaf=p.leaf_m)
     elif stage == "normals_vfh":
         descriptors.vfh(x["centred"], radius=p.normal_radius_m, viewpoint=tuple(x["viewpoint"]))
     else:
@@ -142,7 +141,7 @@ def main() -> int:
     print(f"# cloud sizes: raw {[len(x['raw']) for x in inputs]}, after outlier removal {[len(x['inliers']) for x in inputs]}, "
           f"after the voxel grid {[len(x['centred']) for x in inputs]}")
     per_round: dict[str, list[float]] = {f"{who}/{s}": [] for who in ("ours", "pcl") for s in STAGES}
-    per_round |= {"frame": [], "pipeline": []} | {f"pipeline/{s}": [] for s in ("backproject", "camshift", "mask_deproject")}
+    per_round |= {"frame": [], "pipeline": []} | {f"pipeline/{s}": [] for s in ("backproject", "camshift", "mask_deproject", "zero_mean")}
     order = [("ours", s) for s in STAGES] + [("pcl", s) for s in STAGES] + [("frame", "")]
     for r in range(rounds):
         got: dict[str, list[float]] = {k: [] for k in per_round}
@@ -157,7 +156,7 @@ def main() -> int:
                     ms, times = frame_in_features_out(pipes[i], encoded[i])
                     got["frame"].append(ms)
                     got["pipeline"].append(times["total"])
-                    for s in ("backproject", "camshift", "mask_deproject"):
+                    for s in ("backproject", "camshift", "mask_deproject", "zero_mean"):
                         got[f"pipeline/{s}"].append(times[s])
         for k, v in got.items():
             per_round[k].append(statistics.median(v))
@@ -169,7 +168,7 @@ def main() -> int:
         ratios = [a / b for a, b in zip(o, q)]
         verdict = "met" if max(ratios) <= 1.0 else ("not met" if min(ratios) > 1.0 else "not yet shown (range spans 1)")
         print(f"| {s} | {fmt(o)} | {fmt(q)} | {fmt(ratios)} | {verdict} | {PCL_HERE_MS[s]} |")
-    for s in ("backproject", "camshift", "mask_deproject"):
+    for s in ("backproject", "camshift", "mask_deproject", "zero_mean"):
         print(f"| {s} (OpenCV, numpy) | {fmt(per_round[f'pipeline/{s}'])} | - | - | - | - |")
     fr = per_round["frame"]
     verdict = "met" if max(fr) < FRAME_GOAL_MS else ("not met" if min(fr) >= FRAME_GOAL_MS else "not yet shown (range spans it)")

@@ -63,16 +63,27 @@ def voxel_grid(points: np.ndarray, *, leaf: float) -> np.ndarray:
         raise ValueError(f"voxel_grid: leaf must be a positive length in metres, got {leaf}")
     if len(pts) == 0:
         return np.zeros((0, 3), np.float32)
-    inv = np.float32(1.0) / np.float32(leaf)
-    linear, span = _voxel_keys(pts, inv)
-    if linear is None:
+    out, span = _voxel_grid(pts, np.float32(1.0) / np.float32(leaf), np.iinfo(np.int32).max)
+    if out is None:
         # PCL warns and returns the input unchanged; a caller of this function wants to know.
         raise ValueError(f"voxel_grid: leaf {leaf} m is too small for a cloud spanning {span.tolist()} voxels")
-    # The voxels in PCL's order (ascending linear index) by a stable radix sort on 11-bit digits (numba):
-    # on a cloth's 5,600 points in 140,000 voxels numpy's argsort took 0.16 ms, a counting sort over
-    # the voxels 0.24 ms, numba's own argsort 4x numpy's; np.unique + np.bincount for the whole stage 1.5 ms.
-    order = _radix_order(linear, int(np.prod(span)) - 1)
-    return _voxel_centroids(pts, linear, order)
+    return out
+
+
+@numba.njit(cache=True)
+def _voxel_grid(pts, inv, max_cells):
+    """The whole stage in one compiled call (four calls cost 0.1-0.2 ms more in dispatch and copies here).
+
+    The voxels come in PCL's order (ascending linear index) from a stable radix sort on 11-bit digits:
+    on a cloth's 5,600 points in 140,000 voxels numpy's argsort took 0.16 ms, a counting sort over the
+    voxels 0.24 ms, numba's own argsort 4x numpy's; np.unique + np.bincount for the stage 1.5 ms.
+    """
+    cell, lo, hi = _voxel_cells(pts, inv)
+    span = hi - lo + 1
+    if np.float64(span[0]) * span[1] * span[2] > max_cells:  # in float: the int64 product can wrap
+        return None, span
+    linear = _linear(cell, lo, span)
+    return _voxel_centroids(pts, linear, _radix_order(linear, span[0] * span[1] * span[2] - 1)), span
 
 
 @numba.njit(cache=True)
@@ -107,14 +118,6 @@ def _radix_order(keys, top):
         order, spare = spare, order
         shift += 11
     return order
-
-
-def _voxel_keys(pts: np.ndarray, inv: np.float32) -> tuple[np.ndarray | None, np.ndarray]:
-    cell, lo, hi = _voxel_cells(pts, inv)
-    span = hi - lo + 1
-    if int(np.prod(span)) > np.iinfo(np.int32).max:
-        return None, span
-    return _linear(cell, lo, span), span
 
 
 @numba.njit(cache=True)

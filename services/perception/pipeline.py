@@ -360,9 +360,10 @@ class Pipeline:
         inliers = descriptors.statistical_outlier_removal(raw, k=self.p.sor_k, std_mul=self.p.sor_std_mul)
         t = lap("outlier_removal", t)
         cloud = descriptors.voxel_grid(inliers, leaf=self.p.leaf_m)
+        t = lap("voxel_grid", t)
         centroid = cloud.astype(np.float64).mean(axis=0)
         centred = (cloud - centroid).astype(np.float32)
-        t = lap("voxel_grid", t)
+        t = lap("zero_mean", t)
         if len(cloud) < self.p.min_points:
             return self._empty(frame, mask, self.box, tracking, f"{len(cloud)} cloud points (need {self.p.min_points})",
                                times, t0, raw_points=len(raw), inlier_points=len(inliers), cloud=cloud, centroid=centroid)

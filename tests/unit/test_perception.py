@@ -54,7 +54,7 @@ def test_mask_matches_the_segmentation_and_the_cloud_is_the_seeds_size(frames):
         truth = np.stack([(u - f.K[0, 2]) * z / f.K[0, 0], (v - f.K[1, 2]) * z / f.K[1, 1], z], 1).mean(0)
         assert np.linalg.norm(r.centroid - truth) < 0.05
         assert set(r.timings_ms) >= {"backproject", "camshift", "mask_deproject", "outlier_removal", "voxel_grid",
-                                     "normals_vfh", "esf", "total"}
+                                     "zero_mean", "normals_vfh", "esf", "total"}
 
 
 def test_the_track_is_lost_without_the_shirt_and_reseeded_when_it_returns(frames):
@@ -259,3 +259,12 @@ def test_a_collinear_cloud_gives_an_empty_result_with_the_reason_and_the_next_fr
     assert r.esf is None and r.vfh is None and "collinear" in r.empty_reason, r.empty_reason
     assert len(r.cloud) >= pipe.p.min_points  # the cloud itself is kept and published
     assert pipe.process(_frame(f)).esf is not None
+
+
+def test_voxel_grid_refuses_a_leaf_too_small_for_int32_voxel_indices():
+    from services.perception.descriptors import voxel_grid
+
+    # 3e6 voxels a side: the product (2.7e19) wraps an int64, so the check must not be in integers
+    with pytest.raises(ValueError, match="too small"):
+        voxel_grid(np.array([[0.0, 0.0, 0.0], [3000.0, 3000.0, 3000.0]]), leaf=1e-3)
+    assert voxel_grid(np.zeros((0, 3)), leaf=0.01).shape == (0, 3)
