@@ -1,0 +1,1 @@
+"""Estimator: the cloth state (topology coordinates, markers) from perception's depth features, by a shared GP-LVM."""
