@@ -262,9 +262,9 @@ class SharedGPLVM(torch.nn.Module):
         xy_train, _ = self.split(X)
         start = int(torch.argmin(((self.Y - yn) ** 2).sum(dim=1)))
         x = xy_train[start].clone().requires_grad_(True)
-        p = self.y_kernel
+        p = {k: v.detach() for k, v in self.y_kernel.items()}
         K = self._view_kernel(p, xy_train) + (torch.exp(p["log_noise"]) + self.JITTER) * torch.eye(len(X), dtype=X.dtype)
-        L = torch.linalg.cholesky(K).detach()
+        L = torch.linalg.cholesky(K)
         alpha = torch.cholesky_solve(self.Y, L)
         opt = torch.optim.LBFGS([x], lr=1.0, max_iter=steps, line_search_fn="strong_wolfe")
 
@@ -301,3 +301,78 @@ class SharedGPLVM(torch.nn.Module):
         mean, var = self.predict_z(self._full(x_sy, self.candidates_x_z()))
         best = int(np.argmin(((mean - np.asarray(z_true)) ** 2).sum(axis=1)))
         return mean[best], var[best]
+
+    # ------------------------------------------------------------------ temporal inference (beyond the seed)
+    @torch.no_grad()
+    def predict_next(self, x: np.ndarray) -> tuple[np.ndarray, float]:
+        """The dynamics' prediction of the next latent point from ``x`` (q,): mean (q,) and variance."""
+        if not self.config.dynamics:
+            raise ValueError("predict_next: the model was fitted without dynamics")
+        ins, outs = [], []
+        start = 0
+        X = self.X.detach()
+        for length in self.sequences:
+            if length > 1:
+                ins.append(X[start:start + length - 1])
+                outs.append(X[start + 1:start + length])
+            start += length
+        Xin, Xout = torch.cat(ins), torch.cat(outs)
+        d = self.dyn
+
+        def k(a, b):
+            return ard_rbf(a, b, d["log_variance"], d["log_lengthscales"]) + torch.exp(d["log_linear"]) * a @ b.T
+
+        K = k(Xin, Xin) + (torch.exp(d["log_noise"]) + self.JITTER) * torch.eye(len(Xin), dtype=X.dtype)
+        L = torch.linalg.cholesky(K)
+        xt = torch.as_tensor(np.asarray(x, np.float64))[None]
+        ks = k(xt, Xin)
+        mean = ks @ torch.cholesky_solve(Xout, L)
+        var = k(xt, xt)[0, 0] - (ks @ torch.cholesky_solve(ks.T, L))[0, 0] + torch.exp(d["log_noise"])
+        return mean[0].numpy(), float(var.clamp_min(1e-9))
+
+    def track(self, features: np.ndarray, *, steps: int = 20) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Poses of a sequence of feature vectors (T, Dy) without ground truth: each latent point maximises the
+        features' likelihood under the Y mapping plus the dynamics' prediction from the previous point, which
+        alone carries X_Z (the features say nothing of it); the first frame starts at the training point whose
+        features are nearest. Returns poses (T, Dz), their variances (T,) and the latent path (T, q)."""
+        c = self.config
+        X = self.X.detach()
+        p = {k: v.detach() for k, v in self.y_kernel.items()}
+        xy_train, _ = self.split(X)
+        K = self._view_kernel(p, xy_train) + (torch.exp(p["log_noise"]) + self.JITTER) * torch.eye(len(X), dtype=X.dtype)
+        L = torch.linalg.cholesky(K)
+        alpha = torch.cholesky_solve(self.Y, L)
+        sy = c.shared_dim + c.private_y_dim
+        path = []
+        prev = None
+        for y in np.atleast_2d(features):
+            yn = torch.as_tensor((np.asarray(y, np.float64) - self.y_mean) / self.y_scale)
+            if prev is None:
+                guess = X[int(torch.argmin(((self.Y - yn) ** 2).sum(dim=1)))].numpy()
+                prior_mean, prior_var = guess, 1.0
+            else:
+                prior_mean, prior_var = self.predict_next(prev)
+                guess = prior_mean
+            x = torch.as_tensor(guess.copy()).requires_grad_(True)
+            mu = torch.as_tensor(prior_mean)
+            opt = torch.optim.LBFGS([x], lr=1.0, max_iter=steps, line_search_fn="strong_wolfe")
+
+            def closure():
+                opt.zero_grad()
+                ks = self._view_kernel(p, x[None, :sy], xy_train)
+                mean = (ks @ alpha)[0]
+                var = (torch.exp(p["log_variance"]) - (ks @ torch.cholesky_solve(ks.T, L))[0, 0] + torch.exp(p["log_noise"]))
+                var = var.clamp_min(1e-9)
+                nll = 0.5 * ((yn - mean) ** 2).sum() / var + 0.5 * len(yn) * torch.log(var)
+                if c.balance_views:
+                    nll = nll / len(yn)
+                nll = nll + 0.5 * ((x - mu) ** 2).sum() / prior_var
+                nll.backward()
+                return nll
+
+            opt.step(closure)
+            prev = x.detach().numpy()
+            path.append(prev)
+        path = np.asarray(path)
+        poses, var = self.predict_z(path)
+        return poses, var, path

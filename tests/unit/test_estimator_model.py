@@ -121,3 +121,20 @@ def test_pose_from_new_features_exhaustive_bounds_map():
     # the shared part is found from the features alone: the best X_Z then gives the pose closely
     assert np.mean(err_exh) < 0.25 * Z.std(), np.mean(err_exh)
     assert np.mean(err_exh) <= np.mean(err_map)  # exhaustive search is the lower bound of MAP's error
+
+
+def test_temporal_tracking_without_ground_truth_beats_map():
+    Y, Z, _ = two_views(seed=0)
+    m = SharedGPLVM(Y, Z, _cfg(back_constraint=True, dynamics=True), sequences=(T, T)).fit()
+    noisy = Y + 0.05 * np.random.default_rng(5).normal(size=Y.shape)
+    seq = slice(T, 2 * T)
+    poses, var, path = m.track(noisy[seq])
+    assert poses.shape == Z[seq].shape and path.shape == (T, 3) and (var > 0).all()
+    err_t = np.sqrt(((poses - Z[seq]) ** 2).mean(axis=1)).mean()
+    err_map = np.mean([np.sqrt(((m.map_pose(m.infer_shared(noisy[i]))[0] - Z[i]) ** 2).mean()) for i in range(T, 2 * T, 5)])
+    err_exh = np.mean([np.sqrt(((m.exhaustive_pose(m.infer_shared(noisy[i]), Z[i])[0] - Z[i]) ** 2).mean())
+                       for i in range(T, 2 * T, 5)])
+    assert err_t < 0.5 * err_map, (err_t, err_map)  # the dynamics carry X_Z, which the features cannot tell
+    assert err_t < 3.0 * err_exh, (err_t, err_exh)
+    with pytest.raises(ValueError, match="without dynamics"):
+        SharedGPLVM(Y, Z, _cfg(iterations=10)).fit().predict_next(path[0])
