@@ -15,8 +15,10 @@ nor dynamics.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -376,3 +378,51 @@ class SharedGPLVM(torch.nn.Module):
         path = np.asarray(path)
         poses, var = self.predict_z(path)
         return poses, var, path
+
+
+# ---------------------------------------------------------------------- model files
+FORMAT = "valet.shared_gplvm/1"
+
+
+@dataclass
+class ModelFile:
+    """A trained model with what it was trained on: its feature kind and length, its pose view, its metrics."""
+
+    model: SharedGPLVM
+    kind: str
+    """descriptor the model reads: "esf" or "vfh"."""
+    pose: str
+    """what it predicts: "topology" (12) or "markers" (36)"""
+    metrics: dict[str, float]
+
+    @property
+    def feature_length(self) -> int:
+        return int(self.model.Y.shape[1])
+
+    def check_features(self, kind: str, length: int) -> None:
+        """ValueError (one line) when features of ``kind`` and ``length`` are not what the model was trained on."""
+        if kind != self.kind or length != self.feature_length:
+            raise ValueError(f"the model reads {self.kind} features of length {self.feature_length}, got {kind} of length {length}")
+
+    def save(self, path: Path) -> None:
+        m = self.model
+        torch.save({
+            "format": FORMAT, "kind": self.kind, "pose": self.pose, "metrics": dict(self.metrics),
+            "config": dataclasses.asdict(m.config), "sequences": list(m.sequences),
+            "Y": torch.as_tensor(m.Y.numpy() * m.y_scale + m.y_mean), "Z": torch.as_tensor(m.Z.numpy() * m.z_scale + m.z_mean),
+            "state": m.state_dict(),
+        }, path)
+
+    @classmethod
+    def load(cls, path: Path) -> "ModelFile":
+        """ValueError (one line) for a file that is not a model of this format."""
+        try:
+            data = torch.load(path, weights_only=True)  # tensors and plain values only: no code runs on load
+        except Exception as exc:  # torch raises several types for a foreign or broken file
+            raise ValueError(f"{path}: not a model file ({type(exc).__name__}: {str(exc)[:120]})") from None
+        if not isinstance(data, dict) or data.get("format") != FORMAT:
+            raise ValueError(f"{path}: not a {FORMAT} model file")
+        config = SharedGPLVMConfig(**data["config"])
+        model = SharedGPLVM(data["Y"].numpy(), data["Z"].numpy(), config, sequences=tuple(data["sequences"]))
+        model.load_state_dict(data["state"])
+        return cls(model, str(data["kind"]), str(data["pose"]), {k: float(v) for k, v in data["metrics"].items()})

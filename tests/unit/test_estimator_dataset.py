@@ -76,3 +76,20 @@ def test_recordings_without_features_or_of_a_bad_kind_are_refused(tmp_path):
     _record(only_empty, (3,), drop_descriptors={(0, 0), (0, 1), (0, 2)})
     with pytest.raises(ValueError, match="no frame pairs"):
         dataset.load([only_empty])
+
+
+def test_train_command_writes_a_model_from_recordings_and_refuses_bad_ones(tmp_path, capsys):
+    from services.estimator.cli import main
+    from services.estimator.model import ModelFile
+
+    path = tmp_path / "trial.mcap"
+    _record(path, (12, 10))
+    out = tmp_path / "model.pt"
+    assert main(["train", str(path), "--out", str(out), "--kind", "vfh", "--pose", "markers", "--iterations", "20"]) == 0
+    assert "wrote" in capsys.readouterr().out
+    model = ModelFile.load(out)
+    assert model.kind == "vfh" and model.pose == "markers" and model.feature_length == 308
+    assert model.metrics["frames"] == 22 and model.metrics["sequences"] == 2 and model.model.Z.shape == (22, 36)
+    assert main(["train", str(tmp_path / "missing.mcap"), "--out", str(out)]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert main([]) == 2

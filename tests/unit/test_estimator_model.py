@@ -138,3 +138,25 @@ def test_temporal_tracking_without_ground_truth_beats_map():
     assert err_t < 3.0 * err_exh, (err_t, err_exh)
     with pytest.raises(ValueError, match="without dynamics"):
         SharedGPLVM(Y, Z, _cfg(iterations=10)).fit().predict_next(path[0])
+
+
+def test_a_model_file_round_trips_and_refuses_other_features(tmp_path):
+    from services.estimator.model import ModelFile
+
+    Y, Z, _ = two_views(seed=4)
+    m = SharedGPLVM(Y, Z, _cfg(back_constraint=True, dynamics=True, iterations=30), sequences=(T, T)).fit()
+    path = tmp_path / "model.pt"
+    ModelFile(m, "esf", "topology", {"train_rmse": 0.1}).save(path)
+    back = ModelFile.load(path)
+    assert back.kind == "esf" and back.pose == "topology" and back.metrics == {"train_rmse": 0.1}
+    x = m.X.detach().numpy()[:5]
+    assert np.allclose(back.model.predict_z(x)[0], m.predict_z(x)[0]) and back.feature_length == Y.shape[1]
+    back.check_features("esf", Y.shape[1])
+    with pytest.raises(ValueError, match="reads esf features of length 40, got vfh of length 308"):
+        back.check_features("vfh", 308)
+    (tmp_path / "junk.pt").write_bytes(b"junk")
+    with pytest.raises(ValueError, match="not a model file"):
+        ModelFile.load(tmp_path / "junk.pt")
+    torch.save({"format": "other"}, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="not a valet.shared_gplvm/1 model file"):
+        ModelFile.load(tmp_path / "other.pt")
