@@ -54,6 +54,8 @@ class Topic:
     CLOUD = "cloud"
     FEATURES = "features"
     MASK = "mask"
+    # estimator streams
+    CLOTH_STATE = "cloth_state"
     # sample source (the synthetic sensor stream of the foundation)
     SCALARS = "scalars"
     POINTS = "points"
@@ -64,6 +66,7 @@ class Topic:
     INFO = "info"
     CONTROL = "control"
     CALIBRATE = "calibrate"
+    INFER = "infer"
     PING = "ping"  # every service: answers its Status; the barrier of a stopping publisher
 
 

@@ -28,7 +28,9 @@ def main(argv: list[str] | None = None) -> int:
         return _usage() if not argv else (print(__doc__.strip()) or 0)
     cmd, rest = argv[0], argv[1:]
     services, commands = graph.services(), graph.commands()
-    if cmd in services:
+    # A command that shares a service's name takes a first word (`valet estimator train ...`); flags alone
+    # run the service.
+    if cmd in services and not (cmd in commands and rest and not rest[0].startswith("-")):
         from common.runner import service_main
 
         return service_main(graph.service_class(cmd))(rest)

@@ -18,13 +18,13 @@ from google.protobuf import descriptor_pb2
 from google.protobuf.message import DecodeError as _PbDecodeError
 from google.protobuf.message import Message
 
-from common.messages import core_pb2, perception_pb2, sim_pb2
+from common.messages import core_pb2, estimator_pb2, perception_pb2, sim_pb2
 
 PROTOBUF_ENCODING = "application/protobuf"
 _PREFIX = PROTOBUF_ENCODING + ";"
 
 # The modules whose messages make up the registry: Valet's own and every Foxglove schema.
-_VALET_MODULES = (core_pb2, sim_pb2, perception_pb2)
+_VALET_MODULES = (core_pb2, sim_pb2, perception_pb2, estimator_pb2)
 
 
 class DecodeError(ValueError):
@@ -138,6 +138,7 @@ __all__ = [
     "file_descriptor_set",
     "schema_name",
     "core_pb2",
+    "estimator_pb2",
     "perception_pb2",
     "sim_pb2",
 ]

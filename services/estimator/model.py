@@ -333,51 +333,69 @@ class SharedGPLVM(torch.nn.Module):
         return mean[0].numpy(), float(var.clamp_min(1e-9))
 
     def track(self, features: np.ndarray, *, steps: int = 20) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Poses of a sequence of feature vectors (T, Dy) without ground truth: each latent point maximises the
-        features' likelihood under the Y mapping plus the dynamics' prediction from the previous point, which
-        alone carries X_Z (the features say nothing of it); the first frame starts at the training point whose
-        features are nearest. Returns poses (T, Dz), their variances (T,) and the latent path (T, q)."""
-        c = self.config
-        X = self.X.detach()
-        p = {k: v.detach() for k, v in self.y_kernel.items()}
-        xy_train, _ = self.split(X)
-        K = self._view_kernel(p, xy_train) + (torch.exp(p["log_noise"]) + self.JITTER) * torch.eye(len(X), dtype=X.dtype)
-        L = torch.linalg.cholesky(K)
-        alpha = torch.cholesky_solve(self.Y, L)
-        sy = c.shared_dim + c.private_y_dim
-        path = []
-        prev = None
-        for y in np.atleast_2d(features):
-            yn = torch.as_tensor((np.asarray(y, np.float64) - self.y_mean) / self.y_scale)
-            if prev is None:
-                guess = X[int(torch.argmin(((self.Y - yn) ** 2).sum(dim=1)))].numpy()
-                prior_mean, prior_var = guess, 1.0
-            else:
-                prior_mean, prior_var = self.predict_next(prev)
-                guess = prior_mean
-            x = torch.as_tensor(guess.copy()).requires_grad_(True)
-            mu = torch.as_tensor(prior_mean)
-            opt = torch.optim.LBFGS([x], lr=1.0, max_iter=steps, line_search_fn="strong_wolfe")
-
-            def closure():
-                opt.zero_grad()
-                ks = self._view_kernel(p, x[None, :sy], xy_train)
-                mean = (ks @ alpha)[0]
-                var = (torch.exp(p["log_variance"]) - (ks @ torch.cholesky_solve(ks.T, L))[0, 0] + torch.exp(p["log_noise"]))
-                var = var.clamp_min(1e-9)
-                nll = 0.5 * ((yn - mean) ** 2).sum() / var + 0.5 * len(yn) * torch.log(var)
-                if c.balance_views:
-                    nll = nll / len(yn)
-                nll = nll + 0.5 * ((x - mu) ** 2).sum() / prior_var
-                nll.backward()
-                return nll
-
-            opt.step(closure)
-            prev = x.detach().numpy()
-            path.append(prev)
-        path = np.asarray(path)
+        """Poses of a sequence of feature vectors (T, Dy) without ground truth (:class:`Tracker`): poses (T, Dz),
+        their variances (T,) and the latent path (T, q)."""
+        tracker = Tracker(self, steps=steps)
+        path = np.asarray([tracker.step(y) for y in np.atleast_2d(features)])
         poses, var = self.predict_z(path)
         return poses, var, path
+
+
+class Tracker:
+    """Temporal inference, frame by frame: each latent point maximises the features' likelihood under the Y
+    mapping plus the dynamics' prediction from the previous point, which alone carries X_Z (the features say
+    nothing of it); the first frame (or the first after :meth:`reset`) starts at the training point whose
+    features are nearest."""
+
+    def __init__(self, model: SharedGPLVM, *, steps: int = 20):
+        if not model.config.dynamics:
+            raise ValueError("temporal inference needs a model fitted with dynamics")
+        self.m = model
+        self.steps = steps
+        X = model.X.detach()
+        self._p = {k: v.detach() for k, v in model.y_kernel.items()}
+        self._xy, _ = model.split(X)
+        K = model._view_kernel(self._p, self._xy) + (torch.exp(self._p["log_noise"]) + model.JITTER) * torch.eye(len(X), dtype=X.dtype)
+        self._L = torch.linalg.cholesky(K)
+        self._alpha = torch.cholesky_solve(model.Y, self._L)
+        self._X = X
+        self.prev: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self.prev = None
+
+    def step(self, y: np.ndarray) -> np.ndarray:
+        """The latent point (q,) of one more feature vector (Dy,)."""
+        m, p = self.m, self._p
+        c = m.config
+        sy = c.shared_dim + c.private_y_dim
+        yn = torch.as_tensor((np.asarray(y, np.float64) - m.y_mean) / m.y_scale)
+        if self.prev is None:
+            guess = self._X[int(torch.argmin(((m.Y - yn) ** 2).sum(dim=1)))].numpy()
+            prior_mean, prior_var = guess, 1.0
+        else:
+            prior_mean, prior_var = m.predict_next(self.prev)
+            guess = prior_mean
+        x = torch.as_tensor(guess.copy()).requires_grad_(True)
+        mu = torch.as_tensor(prior_mean)
+        opt = torch.optim.LBFGS([x], lr=1.0, max_iter=self.steps, line_search_fn="strong_wolfe")
+
+        def closure():
+            opt.zero_grad()
+            ks = m._view_kernel(p, x[None, :sy], self._xy)
+            mean = (ks @ self._alpha)[0]
+            var = torch.exp(p["log_variance"]) - (ks @ torch.cholesky_solve(ks.T, self._L))[0, 0] + torch.exp(p["log_noise"])
+            var = var.clamp_min(1e-9)
+            nll = 0.5 * ((yn - mean) ** 2).sum() / var + 0.5 * len(yn) * torch.log(var)
+            if c.balance_views:
+                nll = nll / len(yn)
+            nll = nll + 0.5 * ((x - mu) ** 2).sum() / prior_var
+            nll.backward()
+            return nll
+
+        opt.step(closure)
+        self.prev = x.detach().numpy()
+        return self.prev
 
 
 # ---------------------------------------------------------------------- model files
