@@ -143,6 +143,8 @@ class SharedGPLVM(torch.nn.Module):
                                                "log_linear": torch.nn.Parameter(torch.tensor(math.log(0.1), dtype=torch.float64)),
                                                "log_noise": torch.nn.Parameter(torch.tensor(math.log(0.01), dtype=torch.float64))})
         self.history: list[float] = []
+        self._cache: dict[str, object] = {}
+        """posteriors for inference at the fitted point (fit() clears it)"""
 
     # ------------------------------------------------------------------ latent points
     def _bc_kernel(self, Za: torch.Tensor, Zb: torch.Tensor | None = None) -> torch.Tensor:
@@ -185,9 +187,7 @@ class SharedGPLVM(torch.nn.Module):
         ll = -0.5 * (first ** 2).sum() - 0.5 * first.numel() * LOG_2PI
         if ins:
             Xin, Xout = torch.cat(ins), torch.cat(outs)
-            d = self.dyn
-            K = (ard_rbf(Xin, Xin, d["log_variance"], d["log_lengthscales"]) + torch.exp(d["log_linear"]) * Xin @ Xin.T
-                 + (torch.exp(d["log_noise"]) + self.JITTER) * torch.eye(len(Xin), dtype=X.dtype))
+            K = self._dyn_kernel(Xin, Xin) + (torch.exp(self.dyn["log_noise"]) + self.JITTER) * torch.eye(len(Xin), dtype=X.dtype)
             ll = ll + gp_log_likelihood(K, Xout)
         return ll
 
@@ -202,6 +202,7 @@ class SharedGPLVM(torch.nn.Module):
 
     def fit(self, *, iterations: int | None = None, callback=None) -> "SharedGPLVM":
         """Maximise the joint log likelihood with L-BFGS; ``callback(iteration, value)`` after each step."""
+        self._cache.clear()
         total = iterations or self.config.iterations
         chunk = 10  # L-BFGS iterations a step: the callback (a progress bar) sees progress this often
         opt = torch.optim.LBFGS(self.parameters(), lr=1.0, max_iter=chunk, history_size=50,
@@ -260,28 +261,24 @@ class SharedGPLVM(torch.nn.Module):
         """(x_S, x_Y) for one feature vector y (Dy,): the Y mapping's predictive likelihood maximised from
         the training point whose features are nearest."""
         yn = torch.as_tensor((np.asarray(y, np.float64) - self.y_mean) / self.y_scale)
-        X = self.X.detach()
-        xy_train, _ = self.split(X)
-        start = int(torch.argmin(((self.Y - yn) ** 2).sum(dim=1)))
-        x = xy_train[start].clone().requires_grad_(True)
-        p = {k: v.detach() for k, v in self.y_kernel.items()}
-        K = self._view_kernel(p, xy_train) + (torch.exp(p["log_noise"]) + self.JITTER) * torch.eye(len(X), dtype=X.dtype)
-        L = torch.linalg.cholesky(K)
-        alpha = torch.cholesky_solve(self.Y, L)
+        post = self.y_posterior()
+        x = post.xy[int(torch.argmin(((self.Y - yn) ** 2).sum(dim=1)))].clone().requires_grad_(True)
         opt = torch.optim.LBFGS([x], lr=1.0, max_iter=steps, line_search_fn="strong_wolfe")
 
         def closure():
             opt.zero_grad()
-            ks = self._view_kernel(p, x[None], xy_train)
-            mean = (ks @ alpha)[0]
-            var = torch.exp(p["log_variance"]) - (ks @ torch.cholesky_solve(ks.T, L))[0, 0] + torch.exp(p["log_noise"])
-            var = var.clamp_min(1e-9)
-            nll = 0.5 * ((yn - mean) ** 2).sum() / var + 0.5 * len(yn) * torch.log(var)
+            nll = post.nll(x, yn)
             nll.backward()
             return nll
 
         opt.step(closure)
         return x.detach().numpy()
+
+    def y_posterior(self) -> "_YPosterior":
+        """The Y mapping's Cholesky and weights at the fitted point, computed once (fit() starts anew)."""
+        if "y" not in self._cache:
+            self._cache["y"] = _YPosterior(self)
+        return self._cache["y"]
 
     def candidates_x_z(self) -> np.ndarray:
         """The training points' X_Z: the values the MAP and exhaustive estimates choose among."""
@@ -305,31 +302,34 @@ class SharedGPLVM(torch.nn.Module):
         return mean[best], var[best]
 
     # ------------------------------------------------------------------ temporal inference (beyond the seed)
+    def _dyn_kernel(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        d = self.dyn
+        return ard_rbf(a, b, d["log_variance"], d["log_lengthscales"]) + torch.exp(d["log_linear"]) * a @ b.T
+
     @torch.no_grad()
     def predict_next(self, x: np.ndarray) -> tuple[np.ndarray, float]:
         """The dynamics' prediction of the next latent point from ``x`` (q,): mean (q,) and variance."""
         if not self.config.dynamics:
             raise ValueError("predict_next: the model was fitted without dynamics")
-        ins, outs = [], []
-        start = 0
-        X = self.X.detach()
-        for length in self.sequences:
-            if length > 1:
-                ins.append(X[start:start + length - 1])
-                outs.append(X[start + 1:start + length])
-            start += length
-        Xin, Xout = torch.cat(ins), torch.cat(outs)
-        d = self.dyn
-
-        def k(a, b):
-            return ard_rbf(a, b, d["log_variance"], d["log_lengthscales"]) + torch.exp(d["log_linear"]) * a @ b.T
-
-        K = k(Xin, Xin) + (torch.exp(d["log_noise"]) + self.JITTER) * torch.eye(len(Xin), dtype=X.dtype)
-        L = torch.linalg.cholesky(K)
+        if "dyn" not in self._cache:  # per frame of the tracker: the Cholesky once, not every frame
+            ins, outs = [], []
+            start = 0
+            X = self.X.detach()
+            for length in self.sequences:
+                if length > 1:
+                    ins.append(X[start:start + length - 1])
+                    outs.append(X[start + 1:start + length])
+                start += length
+            Xin = torch.cat(ins)
+            K = self._dyn_kernel(Xin, Xin) + (torch.exp(self.dyn["log_noise"]) + self.JITTER) * torch.eye(len(Xin), dtype=X.dtype)
+            L = torch.linalg.cholesky(K)
+            self._cache["dyn"] = (Xin, L, torch.cholesky_solve(torch.cat(outs), L))
+        Xin, L, beta = self._cache["dyn"]
+        k = self._dyn_kernel
         xt = torch.as_tensor(np.asarray(x, np.float64))[None]
         ks = k(xt, Xin)
-        mean = ks @ torch.cholesky_solve(Xout, L)
-        var = k(xt, xt)[0, 0] - (ks @ torch.cholesky_solve(ks.T, L))[0, 0] + torch.exp(d["log_noise"])
+        mean = ks @ beta
+        var = k(xt, xt)[0, 0] - (ks @ torch.cholesky_solve(ks.T, L))[0, 0] + torch.exp(self.dyn["log_noise"])
         return mean[0].numpy(), float(var.clamp_min(1e-9))
 
     def track(self, features: np.ndarray, *, steps: int = 20) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -339,6 +339,26 @@ class SharedGPLVM(torch.nn.Module):
         path = np.asarray([tracker.step(y) for y in np.atleast_2d(features)])
         poses, var = self.predict_z(path)
         return poses, var, path
+
+
+class _YPosterior:
+    """The Y mapping at the fitted point, detached: its training inputs, Cholesky and weights."""
+
+    def __init__(self, model: SharedGPLVM):
+        self.p = {k: v.detach() for k, v in model.y_kernel.items()}
+        self.xy, _ = model.split(model.X.detach())
+        K = model._view_kernel(self.p, self.xy) + (torch.exp(self.p["log_noise"]) + model.JITTER) * torch.eye(len(self.xy), dtype=self.xy.dtype)
+        self.L = torch.linalg.cholesky(K)
+        self.alpha = torch.cholesky_solve(model.Y, self.L)
+        self._kernel = model._view_kernel
+
+    def nll(self, x_sy: torch.Tensor, yn: torch.Tensor) -> torch.Tensor:
+        """-log p(yn | x_sy) (normalised features) under the predictive Gaussian, up to a constant."""
+        ks = self._kernel(self.p, x_sy[None], self.xy)
+        mean = (ks @ self.alpha)[0]
+        var = torch.exp(self.p["log_variance"]) - (ks @ torch.cholesky_solve(ks.T, self.L))[0, 0] + torch.exp(self.p["log_noise"])
+        var = var.clamp_min(1e-9)
+        return 0.5 * ((yn - mean) ** 2).sum() / var + 0.5 * len(yn) * torch.log(var)
 
 
 class Tracker:
@@ -352,13 +372,7 @@ class Tracker:
             raise ValueError("temporal inference needs a model fitted with dynamics")
         self.m = model
         self.steps = steps
-        X = model.X.detach()
-        self._p = {k: v.detach() for k, v in model.y_kernel.items()}
-        self._xy, _ = model.split(X)
-        K = model._view_kernel(self._p, self._xy) + (torch.exp(self._p["log_noise"]) + model.JITTER) * torch.eye(len(X), dtype=X.dtype)
-        self._L = torch.linalg.cholesky(K)
-        self._alpha = torch.cholesky_solve(model.Y, self._L)
-        self._X = X
+        self._post = model.y_posterior()
         self.prev: np.ndarray | None = None
 
     def reset(self) -> None:
@@ -366,30 +380,23 @@ class Tracker:
 
     def step(self, y: np.ndarray) -> np.ndarray:
         """The latent point (q,) of one more feature vector (Dy,)."""
-        m, p = self.m, self._p
-        c = m.config
-        sy = c.shared_dim + c.private_y_dim
+        m, post = self.m, self._post
         yn = torch.as_tensor((np.asarray(y, np.float64) - m.y_mean) / m.y_scale)
         if self.prev is None:
-            guess = self._X[int(torch.argmin(((m.Y - yn) ** 2).sum(dim=1)))].numpy()
+            guess = m.X.detach()[int(torch.argmin(((m.Y - yn) ** 2).sum(dim=1)))].numpy()
             prior_mean, prior_var = guess, 1.0
         else:
             prior_mean, prior_var = m.predict_next(self.prev)
             guess = prior_mean
         x = torch.as_tensor(guess.copy()).requires_grad_(True)
         mu = torch.as_tensor(prior_mean)
+        sy = len(post.xy[0])
+        scale = 1.0 / len(yn) if m.config.balance_views else 1.0
         opt = torch.optim.LBFGS([x], lr=1.0, max_iter=self.steps, line_search_fn="strong_wolfe")
 
         def closure():
             opt.zero_grad()
-            ks = m._view_kernel(p, x[None, :sy], self._xy)
-            mean = (ks @ self._alpha)[0]
-            var = torch.exp(p["log_variance"]) - (ks @ torch.cholesky_solve(ks.T, self._L))[0, 0] + torch.exp(p["log_noise"])
-            var = var.clamp_min(1e-9)
-            nll = 0.5 * ((yn - mean) ** 2).sum() / var + 0.5 * len(yn) * torch.log(var)
-            if c.balance_views:
-                nll = nll / len(yn)
-            nll = nll + 0.5 * ((x - mu) ** 2).sum() / prior_var
+            nll = scale * post.nll(x[:sy], yn) + 0.5 * ((x - mu) ** 2).sum() / prior_var
             nll.backward()
             return nll
 
