@@ -67,6 +67,7 @@ class Topic:
     CONTROL = "control"
     CALIBRATE = "calibrate"
     INFER = "infer"
+    TRAIN = "train"
     PING = "ping"  # every service: answers its Status; the barrier of a stopping publisher
 
 

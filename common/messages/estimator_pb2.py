@@ -24,15 +24,23 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x0f\x65stimator.proto\x12\x05valet\"\x9b\x01\n\nClothState\x12\x10\n\x08stamp_ns\x18\x01 \x01(\x04\x12\x0e\n\x06source\x18\x02 \x01(\t\x12\x0c\n\x04pose\x18\x03 \x01(\t\x12\r\n\x05names\x18\x04 \x03(\t\x12\x0e\n\x06values\x18\x05 \x03(\x01\x12\x10\n\x08variance\x18\x06 \x01(\x01\x12\x0e\n\x06latent\x18\x07 \x03(\x01\x12\x0e\n\x06method\x18\x08 \x01(\t\x12\x0c\n\x04kind\x18\t \x01(\t\".\n\x0cInferRequest\x12\x0c\n\x04kind\x18\x01 \x01(\t\x12\x10\n\x08\x66\x65\x61tures\x18\x02 \x03(\x01\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x0f\x65stimator.proto\x12\x05valet\"\x9b\x01\n\nClothState\x12\x10\n\x08stamp_ns\x18\x01 \x01(\x04\x12\x0e\n\x06source\x18\x02 \x01(\t\x12\x0c\n\x04pose\x18\x03 \x01(\t\x12\r\n\x05names\x18\x04 \x03(\t\x12\x0e\n\x06values\x18\x05 \x03(\x01\x12\x10\n\x08variance\x18\x06 \x01(\x01\x12\x0e\n\x06latent\x18\x07 \x03(\x01\x12\x0e\n\x06method\x18\x08 \x01(\t\x12\x0c\n\x04kind\x18\t \x01(\t\".\n\x0cInferRequest\x12\x0c\n\x04kind\x18\x01 \x01(\t\x12\x10\n\x08\x66\x65\x61tures\x18\x02 \x03(\x01\"_\n\x0cTrainRequest\x12\x12\n\nrecordings\x18\x01 \x03(\t\x12\x0c\n\x04kind\x18\x02 \x01(\t\x12\x0c\n\x04pose\x18\x03 \x01(\t\x12\x12\n\niterations\x18\x04 \x01(\r\x12\x0b\n\x03out\x18\x05 \x01(\t\"\xb9\x01\n\nTrainReply\x12\r\n\x05model\x18\x01 \x01(\t\x12\x0c\n\x04kind\x18\x02 \x01(\t\x12\x0c\n\x04pose\x18\x03 \x01(\t\x12\x0e\n\x06\x66rames\x18\x04 \x01(\r\x12/\n\x07metrics\x18\x05 \x03(\x0b\x32\x1e.valet.TrainReply.MetricsEntry\x12\x0f\n\x07seconds\x18\x06 \x01(\x01\x1a.\n\x0cMetricsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'estimator_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
+  _globals['_TRAINREPLY_METRICSENTRY']._loaded_options = None
+  _globals['_TRAINREPLY_METRICSENTRY']._serialized_options = b'8\001'
   _globals['_CLOTHSTATE']._serialized_start=27
   _globals['_CLOTHSTATE']._serialized_end=182
   _globals['_INFERREQUEST']._serialized_start=184
   _globals['_INFERREQUEST']._serialized_end=230
+  _globals['_TRAINREQUEST']._serialized_start=232
+  _globals['_TRAINREQUEST']._serialized_end=327
+  _globals['_TRAINREPLY']._serialized_start=330
+  _globals['_TRAINREPLY']._serialized_end=515
+  _globals['_TRAINREPLY_METRICSENTRY']._serialized_start=469
+  _globals['_TRAINREPLY_METRICSENTRY']._serialized_end=515
 # @@protoc_insertion_point(module_scope)

@@ -1,7 +1,7 @@
 from google.protobuf.internal import containers as _containers
 from google.protobuf import descriptor as _descriptor
 from google.protobuf import message as _message
-from collections.abc import Iterable as _Iterable
+from collections.abc import Iterable as _Iterable, Mapping as _Mapping
 from typing import ClassVar as _ClassVar, Optional as _Optional
 
 DESCRIPTOR: _descriptor.FileDescriptor
@@ -35,3 +35,40 @@ class InferRequest(_message.Message):
     kind: str
     features: _containers.RepeatedScalarFieldContainer[float]
     def __init__(self, kind: _Optional[str] = ..., features: _Optional[_Iterable[float]] = ...) -> None: ...
+
+class TrainRequest(_message.Message):
+    __slots__ = ("recordings", "kind", "pose", "iterations", "out")
+    RECORDINGS_FIELD_NUMBER: _ClassVar[int]
+    KIND_FIELD_NUMBER: _ClassVar[int]
+    POSE_FIELD_NUMBER: _ClassVar[int]
+    ITERATIONS_FIELD_NUMBER: _ClassVar[int]
+    OUT_FIELD_NUMBER: _ClassVar[int]
+    recordings: _containers.RepeatedScalarFieldContainer[str]
+    kind: str
+    pose: str
+    iterations: int
+    out: str
+    def __init__(self, recordings: _Optional[_Iterable[str]] = ..., kind: _Optional[str] = ..., pose: _Optional[str] = ..., iterations: _Optional[int] = ..., out: _Optional[str] = ...) -> None: ...
+
+class TrainReply(_message.Message):
+    __slots__ = ("model", "kind", "pose", "frames", "metrics", "seconds")
+    class MetricsEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
+    MODEL_FIELD_NUMBER: _ClassVar[int]
+    KIND_FIELD_NUMBER: _ClassVar[int]
+    POSE_FIELD_NUMBER: _ClassVar[int]
+    FRAMES_FIELD_NUMBER: _ClassVar[int]
+    METRICS_FIELD_NUMBER: _ClassVar[int]
+    SECONDS_FIELD_NUMBER: _ClassVar[int]
+    model: str
+    kind: str
+    pose: str
+    frames: int
+    metrics: _containers.ScalarMap[str, float]
+    seconds: float
+    def __init__(self, model: _Optional[str] = ..., kind: _Optional[str] = ..., pose: _Optional[str] = ..., frames: _Optional[int] = ..., metrics: _Optional[_Mapping[str, float]] = ..., seconds: _Optional[float] = ...) -> None: ...

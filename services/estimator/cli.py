@@ -16,13 +16,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-import numpy as np
-import torch
 import tyro
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from services.estimator import dataset
-from services.estimator.model import ModelFile, SharedGPLVM, SharedGPLVMConfig
+from services.estimator.model import ModelFile, SharedGPLVMConfig
+from services.estimator.training import fit_model
 
 
 @dataclass(frozen=True)
@@ -48,33 +46,28 @@ class TrainArgs:
 
 
 def train(args: TrainArgs) -> ModelFile:
-    for path in args.recordings:
-        if not path.is_file():
-            raise ValueError(f"{path}: no such file")
-    ds = dataset.load(list(args.recordings), kind=args.kind)
-    Z = ds.topology if args.pose == "topology" else ds.markers
     config = SharedGPLVMConfig(shared_dim=args.shared_dim, private_y_dim=args.private_y_dim,
                                private_z_dim=args.private_z_dim, back_constraint=args.back_constraint,
                                dynamics=args.dynamics, iterations=args.iterations, seed=args.seed)
-    torch.set_num_threads(1)  # one thread a process: torch's two threads contend with the other services here
-    model = SharedGPLVM(ds.features, Z, config, sequences=ds.sequences)
+    config.validate()
     with Progress(TextColumn("training"), BarColumn(), TextColumn("{task.completed}/{task.total} it, log lik {task.fields[ll]:.1f}"),
                   TimeElapsedColumn(), transient=False) as bar:
         task = bar.add_task("fit", total=args.iterations, ll=float("nan"))
-        model.fit(callback=lambda it, value: bar.update(task, completed=it, ll=value))
-    mean, _ = model.predict_z(model.X.detach().numpy())
-    metrics = {"frames": float(len(ds)), "sequences": float(len(ds.sequences)), "log_likelihood": model.history[-1],
-               "train_rmse": float(np.sqrt(((mean - Z) ** 2).mean()))}
-    metrics.update({f"skipped/{k}": float(v) for k, v in ds.skipped.items()})
-    out = ModelFile(model, args.kind, args.pose, metrics)
+        out = fit_model(list(args.recordings), kind=args.kind, pose=args.pose, config=config,
+                        callback=lambda it, value: bar.update(task, completed=it, ll=value))
     out.save(args.out)
     return out
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in ("record", "evaluate"):
+        from services.estimator import evaluate, record
+        return {"record": record.main, "evaluate": evaluate.main}[argv[0]](argv[1:])
     if not argv or argv[0] != "train":
-        print("usage: valet estimator train REC.mcap... --out MODEL [--kind esf|vfh] [--pose topology|markers]", file=sys.stderr)
+        print("usage: valet estimator train REC.mcap... --out MODEL [--kind esf|vfh] [--pose topology|markers]\n"
+              "       valet estimator record [--out DIR] [--seeds A-B] [--postures all|H:S,...]\n"
+              "       valet estimator evaluate [--recordings DIR] [--train H:S] [--plot FILE.png]", file=sys.stderr)
         return 2
     args = tyro.cli(TrainArgs, args=argv[1:], prog="valet estimator train", config=(tyro.conf.OmitArgPrefixes,))
     try:
@@ -84,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     m = model.metrics
     print(f"wrote {args.out}: {args.kind} -> {args.pose}, {int(m['frames'])} frames in {int(m['sequences'])} sequences, "
-          f"train RMSE {m['train_rmse']:.4f}")
+          f"train RMSE {m['train_rmse']:.3g}")
     return 0
 
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import scipy.linalg
 import torch
 
 LOG_2PI = math.log(2.0 * math.pi)
@@ -174,19 +175,12 @@ class SharedGPLVM(torch.nn.Module):
 
     def _dynamics_ll(self, X: torch.Tensor) -> torch.Tensor:
         """GPDM: x_{t+1} ~ GP(x_t) within each sequence (RBF + linear kernel), x_1 ~ N(0, I)."""
-        ins, outs, firsts = [], [], []
-        start = 0
-        for length in self.sequences:
-            seg = X[start:start + length]
-            firsts.append(seg[:1])
-            if length > 1:
-                ins.append(seg[:-1])
-                outs.append(seg[1:])
-            start += length
-        first = torch.cat(firsts)
+        starts = np.cumsum((0,) + self.sequences[:-1])
+        first = X[torch.as_tensor(starts)]
         ll = -0.5 * (first ** 2).sum() - 0.5 * first.numel() * LOG_2PI
-        if ins:
-            Xin, Xout = torch.cat(ins), torch.cat(outs)
+        pairs = self._dynamics_pairs(X)
+        if pairs is not None:
+            Xin, Xout = pairs
             K = self._dyn_kernel(Xin, Xin) + (torch.exp(self.dyn["log_noise"]) + self.JITTER) * torch.eye(len(Xin), dtype=X.dtype)
             ll = ll + gp_log_likelihood(K, Xout)
         return ll
@@ -224,31 +218,27 @@ class SharedGPLVM(torch.nn.Module):
         return self
 
     # ------------------------------------------------------------------ prediction
-    @torch.no_grad()
-    def _predict(self, p, Xtrain: torch.Tensor, V: torch.Tensor, Xnew: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        K = self._view_kernel(p, Xtrain) + (torch.exp(p["log_noise"]) + self.JITTER) * torch.eye(len(Xtrain), dtype=Xtrain.dtype)
-        L = torch.linalg.cholesky(K)
-        Ks = self._view_kernel(p, Xnew, Xtrain)
-        mean = Ks @ torch.cholesky_solve(V, L)
-        v = torch.cholesky_solve(Ks.T, L)
-        var = torch.exp(p["log_variance"]) - (Ks * v.T).sum(dim=1) + torch.exp(p["log_noise"])
-        return mean, var.clamp_min(1e-12)
+    def load_state_dict(self, *args, **kwargs):
+        self._cache.clear()  # the posteriors belong to the old parameters
+        return super().load_state_dict(*args, **kwargs)
+
+    def posterior(self) -> "Posterior":
+        """The fitted mappings in numpy, computed once (fit() and load_state_dict() start anew)."""
+        if "posterior" not in self._cache:
+            self._cache["posterior"] = Posterior(self)
+        return self._cache["posterior"]
 
     def predict_z(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Pose mean (M, Dz) in the pose's units and its variance per point (M,) (normalised units) at latent points x (M, q)."""
-        X = self.X.detach()
-        _, xz = self.split(X)
-        _, xz_new = self.split(torch.as_tensor(np.atleast_2d(x), dtype=torch.float64))
-        mean, var = self._predict(self.z_kernel, xz, self.Z, xz_new)
-        return mean.numpy() * self.z_scale + self.z_mean, var.numpy()
+        post = self.posterior()
+        mean, var = post.z.predict(post.z_inputs(np.atleast_2d(x)))
+        return mean * self.z_scale + self.z_mean, var
 
     def predict_y(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Feature mean (M, Dy) and variance per point (M,) at latent points x (M, q)."""
-        X = self.X.detach()
-        xy, _ = self.split(X)
-        xy_new, _ = self.split(torch.as_tensor(np.atleast_2d(x), dtype=torch.float64))
-        mean, var = self._predict(self.y_kernel, xy, self.Y, xy_new)
-        return mean.numpy() * self.y_scale + self.y_mean, var.numpy()
+        post = self.posterior()
+        mean, var = post.y.predict(np.atleast_2d(x)[:, :post.sy])
+        return mean * self.y_scale + self.y_mean, var
 
     def relevance(self) -> dict[str, np.ndarray]:
         """Inverse lengthscales of each mapping over its inputs (ARD): a dimension a view ignores tends to 0."""
@@ -260,44 +250,28 @@ class SharedGPLVM(torch.nn.Module):
     def infer_shared(self, y: np.ndarray, *, steps: int = 50) -> np.ndarray:
         """(x_S, x_Y) for one feature vector y (Dy,): the Y mapping's predictive likelihood maximised from
         the training point whose features are nearest."""
-        yn = torch.as_tensor((np.asarray(y, np.float64) - self.y_mean) / self.y_scale)
-        post = self.y_posterior()
-        x = post.xy[int(torch.argmin(((self.Y - yn) ** 2).sum(dim=1)))].clone().requires_grad_(True)
-        opt = torch.optim.LBFGS([x], lr=1.0, max_iter=steps, line_search_fn="strong_wolfe")
-
-        def closure():
-            opt.zero_grad()
-            nll = post.nll(x, yn)
-            nll.backward()
-            return nll
-
-        opt.step(closure)
-        return x.detach().numpy()
-
-    def y_posterior(self) -> "_YPosterior":
-        """The Y mapping's Cholesky and weights at the fitted point, computed once (fit() starts anew)."""
-        if "y" not in self._cache:
-            self._cache["y"] = _YPosterior(self)
-        return self._cache["y"]
+        post = self.posterior()
+        frame = post.frame(y)
+        return frame.fit(post.y.X[frame.nearest()], steps=steps)
 
     def candidates_x_z(self) -> np.ndarray:
         """The training points' X_Z: the values the MAP and exhaustive estimates choose among."""
-        c = self.config
-        return self.X.detach().numpy()[:, c.shared_dim + c.private_y_dim:]
+        return self.posterior().x_z
 
-    def _full(self, x_sy: np.ndarray, x_z: np.ndarray) -> np.ndarray:
-        x_z = np.atleast_2d(x_z)
-        return np.hstack([np.repeat(x_sy[None], len(x_z), axis=0), x_z])
+    def map_latent(self, x_sy: np.ndarray) -> np.ndarray:
+        """The MAP latent point (q,) of (x_S, x_Y): of the training X_Z, the one where the pose mapping is most certain."""
+        _, var = self.posterior().z_at_candidates(x_sy)
+        return np.concatenate([x_sy, self.candidates_x_z()[int(np.argmin(var))]])
 
     def map_pose(self, x_sy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """MAP x_Z: of the training X_Z, the one where the pose mapping is most certain at (x_S, x_Z); (pose, variance)."""
-        mean, var = self.predict_z(self._full(x_sy, self.candidates_x_z()))
-        best = int(np.argmin(var))
-        return mean[best], var[best]
+        """MAP x_Z (:meth:`map_latent`): the pose there and its variance."""
+        mean, var = self.predict_z(self.map_latent(x_sy))
+        return mean[0], var[0]
 
     def exhaustive_pose(self, x_sy: np.ndarray, z_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The seed's lower bound: the training X_Z whose pose is nearest the ground truth (evaluation only)."""
-        mean, var = self.predict_z(self._full(x_sy, self.candidates_x_z()))
+        mean, var = self.posterior().z_at_candidates(x_sy)
+        mean = mean * self.z_scale + self.z_mean
         best = int(np.argmin(((mean - np.asarray(z_true)) ** 2).sum(axis=1)))
         return mean[best], var[best]
 
@@ -306,103 +280,290 @@ class SharedGPLVM(torch.nn.Module):
         d = self.dyn
         return ard_rbf(a, b, d["log_variance"], d["log_lengthscales"]) + torch.exp(d["log_linear"]) * a @ b.T
 
-    @torch.no_grad()
+    def _dynamics_pairs(self, X: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """(x_t, x_{t+1}) of every sequence, stacked; None when no sequence has two frames."""
+        ins, outs = [], []
+        start = 0
+        for length in self.sequences:
+            if length > 1:
+                ins.append(X[start:start + length - 1])
+                outs.append(X[start + 1:start + length])
+            start += length
+        return (torch.cat(ins), torch.cat(outs)) if ins else None
+
     def predict_next(self, x: np.ndarray) -> tuple[np.ndarray, float]:
         """The dynamics' prediction of the next latent point from ``x`` (q,): mean (q,) and variance."""
-        if not self.config.dynamics:
+        if self.posterior().dyn is None:
             raise ValueError("predict_next: the model was fitted without dynamics")
-        if "dyn" not in self._cache:  # per frame of the tracker: the Cholesky once, not every frame
-            ins, outs = [], []
-            start = 0
-            X = self.X.detach()
-            for length in self.sequences:
-                if length > 1:
-                    ins.append(X[start:start + length - 1])
-                    outs.append(X[start + 1:start + length])
-                start += length
-            Xin = torch.cat(ins)
-            K = self._dyn_kernel(Xin, Xin) + (torch.exp(self.dyn["log_noise"]) + self.JITTER) * torch.eye(len(Xin), dtype=X.dtype)
-            L = torch.linalg.cholesky(K)
-            self._cache["dyn"] = (Xin, L, torch.cholesky_solve(torch.cat(outs), L))
-        Xin, L, beta = self._cache["dyn"]
-        k = self._dyn_kernel
-        xt = torch.as_tensor(np.asarray(x, np.float64))[None]
-        ks = k(xt, Xin)
-        mean = ks @ beta
-        var = k(xt, xt)[0, 0] - (ks @ torch.cholesky_solve(ks.T, L))[0, 0] + torch.exp(self.dyn["log_noise"])
-        return mean[0].numpy(), float(var.clamp_min(1e-9))
+        mean, var = self.posterior().dyn.predict(np.asarray(x, np.float64)[None])
+        return mean[0], float(var[0])
 
-    def track(self, features: np.ndarray, *, steps: int = 20) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def track(self, features: np.ndarray, **kw) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Poses of a sequence of feature vectors (T, Dy) without ground truth (:class:`Tracker`): poses (T, Dz),
         their variances (T,) and the latent path (T, q)."""
-        tracker = Tracker(self, steps=steps)
-        path = np.asarray([tracker.step(y) for y in np.atleast_2d(features)])
-        poses, var = self.predict_z(path)
-        return poses, var, path
+        tracker = Tracker(self, **kw)
+        out = [tracker.step(y) for y in np.atleast_2d(features)]
+        return (np.asarray([e.pose for e in out]), np.asarray([e.variance for e in out]),
+                np.asarray([e.latent for e in out]))
 
 
-class _YPosterior:
-    """The Y mapping at the fitted point, detached: its training inputs, Cholesky and weights."""
+# Inference runs in numpy with hand-derived gradients (checked against finite differences in the tests)
+# rather than on torch's autograd: at these sizes (a few hundred training points, a 4-D search) torch's
+# per-operation overhead dominated a frame; benchmarks/estimator.py gives the time a frame now takes.
+class _Mapping:
+    """One GP mapping at the fitted point, detached: inputs X (N, d), targets' weights, K^-1."""
+
+    @torch.no_grad()
+    def __init__(self, X: torch.Tensor, V: torch.Tensor, p, jitter: float, *, linear: torch.Tensor | None = None):
+        self.X = X.detach().numpy().copy()
+        self.variance = float(torch.exp(p["log_variance"]))
+        self.inv_l2 = torch.exp(-2.0 * p["log_lengthscales"]).detach().numpy().copy()
+        self.noise = float(torch.exp(p["log_noise"]))
+        self.linear = float(torch.exp(linear)) if linear is not None else 0.0
+        K = self.k(self.X) + (self.noise + jitter) * np.eye(len(self.X))
+        cho = scipy.linalg.cho_factor(K, lower=True)
+        self.Kinv = scipy.linalg.cho_solve(cho, np.eye(len(self.X)))
+        self.alpha = scipy.linalg.cho_solve(cho, V.detach().numpy())
+
+    def rbf(self, x: np.ndarray) -> np.ndarray:
+        """RBF part of k(x, X), (M, N)."""
+        d2 = (((x[:, None, :] - self.X[None]) ** 2) * self.inv_l2).sum(axis=2)
+        return self.variance * np.exp(-0.5 * d2)
+
+    def k(self, x: np.ndarray) -> np.ndarray:
+        out = self.rbf(x)
+        return out + self.linear * x @ self.X.T if self.linear else out
+
+    def predict(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean (M, D) and variance (M,) at x (M, d), normalised units."""
+        ks = self.k(x)
+        prior = self.variance + (self.linear * (x * x).sum(axis=1) if self.linear else 0.0)
+        var = prior - ((ks @ self.Kinv) * ks).sum(axis=1) + self.noise
+        return ks @ self.alpha, np.maximum(var, 1e-12)
+
+
+class Posterior:
+    """The fitted model's three mappings (features, pose, dynamics) for inference."""
 
     def __init__(self, model: SharedGPLVM):
-        self.p = {k: v.detach() for k, v in model.y_kernel.items()}
-        self.xy, _ = model.split(model.X.detach())
-        K = model._view_kernel(self.p, self.xy) + (torch.exp(self.p["log_noise"]) + model.JITTER) * torch.eye(len(self.xy), dtype=self.xy.dtype)
-        self.L = torch.linalg.cholesky(K)
-        self.alpha = torch.cholesky_solve(model.Y, self.L)
-        self._kernel = model._view_kernel
+        c = model.config
+        X = model.X.detach()
+        xy, xz = model.split(X)
+        self.sy = c.shared_dim + c.private_y_dim
+        self.shared_dim = c.shared_dim
+        self.x_z = X[:, self.sy:].numpy().copy()
+        self.X = X.numpy().copy()
+        self.y = _Mapping(xy, model.Y, model.y_kernel, model.JITTER)
+        self.z = _Mapping(xz, model.Z, model.z_kernel, model.JITTER)
+        self.G = self.y.alpha @ self.y.alpha.T
+        """alpha alpha^T: the feature residual of any frame is then a quadratic form in k (N), not in Dy"""
+        self.Yn = model.Y.numpy()
+        self.Y_sq = (self.Yn * self.Yn).sum(axis=1)
+        self.alpha_and_y = np.ascontiguousarray(np.vstack([self.y.alpha, self.Yn]))
+        self.G_Kinv = np.vstack([self.G, self.y.Kinv])
+        self.y_mean, self.y_scale = model.y_mean, model.y_scale
+        self.balance = c.balance_views
+        self.dyn = None
+        pairs = model._dynamics_pairs(X) if c.dynamics else None
+        if pairs is not None:
+            self.dyn = _Mapping(*pairs, model.dyn, model.JITTER, linear=model.dyn["log_linear"])
+            self.dyn_in, self.dyn_out = pairs[0].numpy().copy(), pairs[1].numpy().copy()
+        self._z_train: tuple[np.ndarray, np.ndarray] | None = None
+        self._ez: np.ndarray | None = None
 
-    def nll(self, x_sy: torch.Tensor, yn: torch.Tensor) -> torch.Tensor:
-        """-log p(yn | x_sy) (normalised features) under the predictive Gaussian, up to a constant."""
-        ks = self._kernel(self.p, x_sy[None], self.xy)
-        mean = (ks @ self.alpha)[0]
-        var = torch.exp(self.p["log_variance"]) - (ks @ torch.cholesky_solve(ks.T, self.L))[0, 0] + torch.exp(self.p["log_noise"])
-        var = var.clamp_min(1e-9)
-        return 0.5 * ((yn - mean) ** 2).sum() / var + 0.5 * len(yn) * torch.log(var)
+    @property
+    def z_train(self) -> tuple[np.ndarray, np.ndarray]:
+        """The pose mapping's mean (N, Dz) and variance (N,) at the training points, normalised units."""
+        if self._z_train is None:
+            self._z_train = self.z.predict(self.z_inputs(self.X))
+        return self._z_train
+
+    def z_at_candidates(self, x_sy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The pose mapping at (x_S, X_Z_i) for every training X_Z_i: mean (N, Dz) and variance (N,), normalised.
+
+        The RBF factors over dimensions, k = s2 * e_S(x_S, X_S_j) * e_Z(X_Z_i, X_Z_j): the (N, N) e_Z is
+        computed once, so a frame costs one product with K^-1 rather than N kernel rows."""
+        z, s = self.z, self.shared_dim
+        if self._ez is None:
+            xz = self.x_z
+            self._ez = np.exp(-0.5 * (((xz[:, None, :] - z.X[None, :, s:]) ** 2) * z.inv_l2[s:]).sum(axis=2))
+        e_s = np.exp(-0.5 * (((np.asarray(x_sy)[:s] - z.X[:, :s]) ** 2) * z.inv_l2[:s]).sum(axis=1))
+        ks = z.variance * self._ez * e_s[None, :]
+        var = z.variance - ((ks @ z.Kinv) * ks).sum(axis=1) + z.noise
+        return ks @ z.alpha, np.maximum(var, 1e-12)
+
+    def log_transitions(self, scale: float) -> np.ndarray:
+        """(N, N) log weights of going from training point i to j: a Gaussian around the dynamics' mean f(X_i)
+        of variance ``scale`` x the median squared step of the training sequences; rows normalised."""
+        f, _ = self.dyn.predict(self.X)
+        step = np.median(((self.dyn_out - self.dyn_in) ** 2).sum(axis=1))
+        s2 = scale * max(float(step), 1e-12)
+        L = -0.5 * ((self.X[None, :, :] - f[:, None, :]) ** 2).sum(axis=2) / s2
+        top = L.max(axis=1, keepdims=True)
+        return L - (top + np.log(np.exp(L - top).sum(axis=1, keepdims=True)))
+
+    def z_inputs(self, x: np.ndarray) -> np.ndarray:
+        """(x_S, x_Z) of full latent points (M, q)."""
+        return np.hstack([x[:, :self.shared_dim], x[:, self.sy:]])
+
+    def frame(self, y: np.ndarray) -> "_Frame":
+        return _Frame(self, (np.asarray(y, np.float64) - self.y_mean) / self.y_scale)
+
+
+class _Frame:
+    """-log p(y | x_S, x_Y) of one normalised feature vector under the Y mapping's predictive Gaussian, with its
+    gradient: r2 = |y|^2 - 2 k.a + k^T G k (a = alpha y), v = s2 - k^T K^-1 k + noise, nll = r2 / 2v + D/2 log v."""
+
+    def __init__(self, post: Posterior, yn: np.ndarray):
+        self.post = post
+        self.yn = yn
+        both = post.alpha_and_y @ yn  # a = alpha y and Y_j . y in one pass over the (2N, D) matrix
+        n = len(post.Yn)
+        self.a, self._y_dot = both[:n], both[n:]
+        self.yy = float(yn @ yn)
+        self.scale = 1.0 / len(yn) if post.balance else 1.0
+
+    def nearest(self) -> int:
+        """The training frame whose features are nearest."""
+        return int(np.argmin(self.post.Y_sq - 2.0 * self._y_dot))
+
+    def nll(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        m, n = self.post.y, len(self.a)
+        diff = x[None] - m.X
+        k = m.variance * np.exp(-0.5 * (diff * diff) @ m.inv_l2)
+        J = k[:, None] * (-diff * m.inv_l2)  # dk/dx, (N, d)
+        GK = self.post.G_Kinv @ k  # G k and K^-1 k in one product
+        Gk, Kk = GK[:n], GK[n:]
+        r2 = self.yy - 2.0 * k @ self.a + k @ Gk
+        v = m.variance - k @ Kk + m.noise
+        if v < 1e-9:
+            v, dv = 1e-9, np.zeros_like(x)
+        else:
+            dv = -2.0 * (Kk @ J)
+        dr2 = (2.0 * Gk - 2.0 * self.a) @ J
+        d = len(self.yn)
+        value = 0.5 * r2 / v + 0.5 * d * math.log(v)
+        grad = 0.5 * dr2 / v + (0.5 * d / v - 0.5 * r2 / v ** 2) * dv
+        return value, grad
+
+    def fit(self, x0: np.ndarray, *, steps: int, tolerance: float = 1e-6) -> np.ndarray:
+        """argmin over (x_S, x_Y) of the (scaled) nll from x0: BFGS with a backtracking (Armijo) line search.
+
+        Written out rather than scipy's L-BFGS-B: on this 4-D problem the wrapper's per-iteration work cost
+        about as much as the objective itself (profiled), and a MAP estimate has 5 ms."""
+        scale = self.scale
+        x = np.array(x0, np.float64)
+        f, g = self.nll(x)
+        f, g = scale * f, scale * g
+        H = np.eye(len(x))
+        first = True
+        for _ in range(steps):
+            p = -H @ g
+            slope = float(g @ p)
+            if slope >= 0.0:  # not a descent direction: start the curvature again
+                H, p = np.eye(len(x)), -g
+                slope = float(g @ p)
+            t = 1.0
+            while True:
+                xn = x + t * p
+                fn, gn = self.nll(xn)
+                fn, gn = scale * fn, scale * gn
+                if fn <= f + 1e-4 * t * slope or t < 1e-10:
+                    break
+                t *= 0.5
+            if not fn <= f:
+                break
+            step, dg = xn - x, gn - g
+            x, f, g = xn, fn, gn
+            sy = float(step @ dg)
+            if sy > 1e-12:
+                if first:  # scale the first inverse Hessian to the curvature seen
+                    H = np.eye(len(x)) * (sy / float(dg @ dg))
+                    first = False
+                rho = 1.0 / sy
+                V = np.eye(len(x)) - rho * np.outer(step, dg)
+                H = V @ H @ V.T + rho * np.outer(step, step)
+            if np.abs(g).max() < tolerance:
+                break
+        return x
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One frame's pose estimate: the pose (Dz,) in its units, its variance (normalised units, mean over the
+    pose's values) and the latent point (q,)."""
+
+    pose: np.ndarray
+    variance: float
+    latent: np.ndarray
 
 
 class Tracker:
-    """Temporal inference, frame by frame: each latent point maximises the features' likelihood under the Y
-    mapping plus the dynamics' prediction from the previous point, which alone carries X_Z (the features say
-    nothing of it); the first frame (or the first after :meth:`reset`) starts at the training point whose
-    features are nearest."""
+    """Temporal inference without ground truth (beyond the seed, which names it as the missing piece): a
+    point-mass filter whose points are the training latent points X_j.
 
-    def __init__(self, model: SharedGPLVM, *, steps: int = 20):
-        if not model.config.dynamics:
-            raise ValueError("temporal inference needs a model fitted with dynamics")
+    The learned GPDM carries the belief from frame to frame: from point i, the next latent point is
+    expected at the dynamics' mean f(X_i), so the transition to point j has weight
+    exp(-|X_j - f(X_i)|^2 / 2 s^2), with s^2 ``transition_scale`` times the median squared step of the
+    training sequences (the GPDM's own predictive variance, ~1e-6 on these noise-free trajectories,
+    would freeze the belief). Each frame's features then weigh the points by
+    exp(-precision/2 * mean_d (y_d - Y_jd)^2) in normalised units. The estimate is the belief's mean of
+    the pose mapping at the points (its variance: the mixture's), its latent point the belief's mean.
+
+    Why not the continuous estimators: carrying x_Z by the dynamics alone from one optimised
+    (x_S, x_Y) to the next (a dynamics-constrained optimisation) follows the noise-free dynamics open
+    loop and drifted further from the truth than MAP on the test trials, and a particle filter or this
+    filter weighing the points by the Y mapping's predictive likelihood (which smooths the features
+    through 4 latent dimensions) did no better than MAP there, against far better with the training
+    features themselves (scratch runs on the recorded trials, while choosing this design). The two
+    constants were chosen on a trial of the training posture held out of a model fitted on its other
+    trial, not on the test postures.
+    """
+
+    PRECISION = 30.0
+    """weight of the mean squared normalised feature distance in a point's log likelihood"""
+    TRANSITION_SCALE = 0.3
+    """transition variance over the training sequences' median squared latent step"""
+
+    def __init__(self, model: SharedGPLVM, *, precision: float = PRECISION, transition_scale: float = TRANSITION_SCALE):
+        post = model.posterior()
+        if post.dyn is None:
+            raise ValueError("temporal inference needs a model fitted with dynamics (on sequences of two frames or more)")
+        if not (precision > 0 and transition_scale > 0):
+            raise ValueError(f"precision and transition_scale must be > 0, got {precision} and {transition_scale}")
         self.m = model
-        self.steps = steps
-        self._post = model.y_posterior()
-        self.prev: np.ndarray | None = None
+        self.precision = precision
+        self._post = post
+        self._log_t = post.log_transitions(transition_scale)
+        self._log_belief: np.ndarray | None = None
+        self.restarts = 0
+        """frames where no point kept any weight, so the belief started again from the features alone"""
 
     def reset(self) -> None:
-        self.prev = None
+        self._log_belief = None
 
-    def step(self, y: np.ndarray) -> np.ndarray:
-        """The latent point (q,) of one more feature vector (Dy,)."""
-        m, post = self.m, self._post
-        yn = torch.as_tensor((np.asarray(y, np.float64) - m.y_mean) / m.y_scale)
-        if self.prev is None:
-            guess = m.X.detach()[int(torch.argmin(((m.Y - yn) ** 2).sum(dim=1)))].numpy()
-            prior_mean, prior_var = guess, 1.0
+    def step(self, y: np.ndarray) -> Estimate:
+        """The estimate of one more feature vector (Dy,)."""
+        post = self._post
+        yn = (np.asarray(y, np.float64) - post.y_mean) / post.y_scale
+        log_e = -0.5 * self.precision * ((post.Yn - yn) ** 2).mean(axis=1)
+        if self._log_belief is None:
+            lb = log_e
         else:
-            prior_mean, prior_var = m.predict_next(self.prev)
-            guess = prior_mean
-        x = torch.as_tensor(guess.copy()).requires_grad_(True)
-        mu = torch.as_tensor(prior_mean)
-        sy = len(post.xy[0])
-        scale = 1.0 / len(yn) if m.config.balance_views else 1.0
-        opt = torch.optim.LBFGS([x], lr=1.0, max_iter=self.steps, line_search_fn="strong_wolfe")
-
-        def closure():
-            opt.zero_grad()
-            nll = scale * post.nll(x[:sy], yn) + 0.5 * ((x - mu) ** 2).sum() / prior_var
-            nll.backward()
-            return nll
-
-        opt.step(closure)
-        self.prev = x.detach().numpy()
-        return self.prev
+            M = self._log_belief[:, None] + self._log_t  # from i (rows) to j (columns)
+            top = M.max(axis=0)
+            lb = top + np.log(np.exp(M - top).sum(axis=0)) + log_e
+        if not np.isfinite(lb.max()):
+            self.restarts += 1
+            lb = log_e
+        lb = lb - lb.max()
+        self._log_belief = lb
+        w = np.exp(lb)
+        w /= w.sum()
+        poses, var = post.z_train  # the pose mapping at the training points, normalised
+        mean = w @ poses
+        spread = float(w @ (var + ((poses - mean) ** 2).mean(axis=1)))
+        return Estimate(mean * self.m.z_scale + self.m.z_mean, spread, w @ post.X)
 
 
 # ---------------------------------------------------------------------- model files

@@ -18,6 +18,11 @@ Entity paths mirror keys (``common.keys.entity_path``: ``sim-0/camera/kinect/dep
 - **Scene.** ``foxglove.SceneUpdate`` entities are drawn by ``rerun_scene``; an entity whose content
   did not change since it was last drawn is not logged again, and a mesh whose faces did not change
   logs only its new vertices.
+- **Estimates.** A ``valet.ClothState`` lies under ``<estimator>/cloth_state/<source>`` (``source``: the camera
+  worker its frame came from): a topology estimate as one plot entity per topology, grouped like that worker's
+  true ``topology`` so the two can share a plot; a marker estimate as points in that worker's world frame; the
+  variance as a plot; the latent point's recent path as a strip in 3-D (its first three dimensions) and 2-D
+  (its first two). A malformed state is skipped whole, with one warning line per decade of skips.
 - **Layout.** The blueprint is assembled from the configured view sections (``blueprint``) over the
   entities logged so far, and re-sent when what the sections see changes.
 """
@@ -25,6 +30,7 @@ Entity paths mirror keys (``common.keys.entity_path``: ``sim-0/camera/kinect/dep
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import subprocess
 import sys
@@ -52,6 +58,47 @@ IMAGE_PLANE_M = 0.4
 LAYOUT_SETTLE_NS = 1_000_000_000
 """the layout goes out once it has not changed for this long (log time, ns) after the first section showed
 something: Rerun's web viewer keeps the first layout an .rrd holds, so the first one sent must be whole"""
+
+
+LATENT_HISTORY = 500
+"""latent points kept per (estimator, source) for the path, which is logged whole each frame (33 s at the camera's
+15 Hz; scrubbing back shows the path as it was). Measured on a 240 s stream at 15 Hz: the path (3-D and 2-D) adds
+0.9 MB to the .rrd at 500 points and 13 MB at 2,000"""
+ESTIMATE_SUFFIX = " (estimate)"
+"""added to an estimated topology coordinate's series name: in a plot beside the truth, the legend tells them apart"""
+_ESTIMATE_RGB = [0, 200, 255]
+"""estimated markers and the latent path (true markers are drawn in [255, 200, 0])"""
+_POSES = ("topology", "markers")
+_TRAIL_RADIUS = rr.Radius.ui_points(1.5)
+_POINT_RADIUS = rr.Radius.ui_points(5.0)
+"""the latent space has no unit: its path is drawn in screen points, whatever its scale"""
+
+log = logging.getLogger("valet.rerun")
+
+
+class _Trail:
+    """One source's last LATENT_HISTORY latent points (first three dimensions), for the strip; restarted when its
+    time goes back (a new episode). Kept in a buffer twice that long, moved back when full, so the points are
+    always one contiguous array (stacking a deque of 2,000 points costs 3 ms a frame)."""
+
+    def __init__(self, dim: int, stamp_ns: int) -> None:
+        self.dim = dim
+        self.stamp_ns = stamp_ns
+        self.cap = LATENT_HISTORY
+        self._buf = np.zeros((2 * self.cap, 3), np.float32)
+        self._end = 0
+
+    def append(self, x: np.ndarray) -> None:
+        if self._end == len(self._buf):
+            self._buf[: self.cap - 1] = self._buf[self._end - self.cap + 1:]
+            self._end = self.cap - 1
+        self._buf[self._end] = x
+        self._end += 1
+
+    @property
+    def points(self) -> np.ndarray:
+        """(n, 3) the kept points, oldest first (a view: valid until the next append)."""
+        return self._buf[max(0, self._end - self.cap): self._end]
 
 
 _PNG_FAST = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
@@ -88,6 +135,31 @@ def _stamp(msg: Message) -> int | None:
 def _segment(name: str) -> str:
     """A name usable as one entity-path part (Rerun splits at '/')."""
     return name.replace("/", "_") or "_"
+
+
+def cloth_state_fault(msg) -> str:
+    """Why a ``valet.ClothState`` cannot be shown ("" if it can)."""
+    if msg.pose not in _POSES:
+        return f"pose {msg.pose!r} is neither 'topology' nor 'markers'"
+    n = len(msg.values)
+    if n == 0:
+        return "no values"
+    if len(msg.names) != n:
+        return f"{len(msg.names)} names for {n} values"
+    if msg.pose == "markers" and n % 3:
+        return f"{n} marker values are not (x, y, z) triples"
+    for name, vals in (("values", msg.values), ("variance", [msg.variance]), ("latent", msg.latent)):
+        bad = int((~np.isfinite(np.asarray(vals, np.float64))).sum())
+        if bad:
+            return f"{bad} of {len(vals)} {name} not finite"
+    return ""
+
+
+def _pad(x: np.ndarray, dim: int) -> np.ndarray:
+    """The first ``dim`` entries of ``x``, zeros after its last."""
+    out = np.zeros(dim, np.float32)
+    out[: min(dim, len(x))] = x[:dim]
+    return out
 
 
 class RerunStreamer:
@@ -135,6 +207,9 @@ class RerunStreamer:
         self._series: dict[str, list[str]] = {}
         self._scene: dict[str, bytes] = {}
         self._mesh_faces: dict[str, bytes] = {}
+        self._trails: dict[str, _Trail] = {}
+        self._styled: set[str] = set()
+        self._faults: dict[str, int] = {}
 
     def shows(self, schema: str) -> bool:
         """Whether messages of ``schema`` (full name) have a Rerun view."""
@@ -346,6 +421,59 @@ class RerunStreamer:
             self._put(f"{entity}/vfh", rr.BarChart(np.asarray(msg.vfh, np.float32)), "barchart")
         self._scalars(f"{entity}/points", {"raw": msg.raw_points, "inliers": msg.inlier_points, "voxels": msg.points})
         self._scalars(f"{entity}/timings_ms", dict(msg.timings_ms))
+
+    def _log_valet_ClothState(self, entity: str, inst: str, msg) -> None:
+        """Under ``<entity>/<source>``: the topology estimate as ``<topology>`` plots (series ``writhe (estimate)``,
+        ...: the source's ``topology/<topology>`` with ESTIMATE_SUFFIX) or the marker estimate as ``markers`` in
+        the source's world frame; ``variance``; ``latent`` (the path and its last point in the first three
+        dimensions) and ``latent_2d`` (the first two: x_S with the default 2-D shared space)."""
+        why = cloth_state_fault(msg)
+        if why:
+            self._skip_malformed(entity, msg, why)
+            return
+        base = f"{entity}/{_segment(msg.source)}"
+        if msg.pose == "topology":
+            self._scalars(base, {n + ESTIMATE_SUFFIX: v for n, v in zip(msg.names, msg.values)})
+        else:
+            path = f"{base}/markers"
+            self._frame(path, self._named(msg.source or inst, "world"))
+            labels = [n.rpartition("/")[0] or n for n in msg.names[::3]]
+            self._put(path, rr.Points3D(np.asarray(msg.values, np.float64).reshape(-1, 3), labels=labels, radii=0.012,
+                                        colors=_ESTIMATE_RGB, show_labels=False), "points")
+        self._scalars(f"{base}/variance", {"variance": msg.variance})
+        if len(msg.latent):
+            self._latent_trail(base, np.asarray(msg.latent, np.float64), msg.stamp_ns)
+
+    def _latent_trail(self, base: str, x: np.ndarray, stamp_ns: int) -> None:
+        """The path and, at its end, the point: one entity and one log call for each of 3-D and 2-D (their colour
+        and size once, static: converting a colour costs about what logging the scalars does)."""
+        trail = self._trails.get(base)
+        if trail is None or stamp_ns < trail.stamp_ns or len(x) != trail.dim:
+            trail = self._trails[base] = _Trail(dim=len(x), stamp_ns=stamp_ns)
+            for path, strip, point in ((f"{base}/latent", rr.LineStrips3D, rr.Points3D),
+                                       (f"{base}/latent_2d", rr.LineStrips2D, rr.Points2D)):
+                if path not in self._styled:
+                    self._styled.add(path)
+                    self.rec.log(path, strip.from_fields(colors=_ESTIMATE_RGB, radii=_TRAIL_RADIUS),
+                                 point.from_fields(colors=_ESTIMATE_RGB, radii=_POINT_RADIUS), static=True)
+        trail.stamp_ns = stamp_ns
+        trail.append(_pad(x, 3))
+        pts = trail.points.copy()  # Rerun may hold the array until its batch is flushed; the buffer moves on
+        self.rec.log(f"{base}/latent", rr.LineStrips3D.from_fields(strips=[pts]), rr.Points3D.from_fields(positions=pts[-1:]))
+        self.index.add(f"{base}/latent", "strips3d")
+        if len(x) >= 2:
+            self.rec.log(f"{base}/latent_2d", rr.LineStrips2D.from_fields(strips=[pts[:, :2]]),
+                         rr.Points2D.from_fields(positions=pts[-1:, :2]))
+            self.index.add(f"{base}/latent_2d", "strips2d")
+
+    def _skip_malformed(self, entity: str, msg, why: str) -> None:
+        """Count a message that cannot be shown; warn at the 1st, 10th, 100th, ... of an entity (a broken
+        stream at 15 Hz would otherwise write 15 lines a second)."""
+        self.skipped += 1
+        n = self._faults[entity] = self._faults.get(entity, 0) + 1
+        if str(n).rstrip("0") == "1":
+            log.warning("rerun: skipped %s at %s (stamp %d ns): %s (%d skipped there so far)",
+                        msg.DESCRIPTOR.full_name, entity, convert.stamp_ns(msg) or 0, why, n)
 
     # -- layout
     def update_blueprint(self, *, force: bool = False) -> bool:

@@ -52,11 +52,17 @@ def test_default_system_records_a_dressing_episode(tmp_path):
     counts = collections.Counter()
     poses = []
     features = []
+    truth_at = {}
+    states = []
     with open(mcaps[0], "rb") as f:
         for schema, channel, msg in make_reader(f).iter_messages():
             counts[channel.topic] += 1
             if channel.topic == sim(keys.Topic.TOPOLOGY):
-                poses.append(messages.decode(msg.data, "application/protobuf;" + schema.name).values)
+                pose = messages.decode(msg.data, "application/protobuf;" + schema.name)
+                poses.append(pose.values)
+                truth_at[pose.stamp_ns] = np.asarray(pose.values)
+            if channel.topic == keys.stream("estimator", "estimator-0", keys.Topic.CLOTH_STATE):
+                states.append(messages.decode(msg.data, "application/protobuf;" + schema.name))
             if channel.topic == perc(keys.Topic.FEATURES):
                 features.append(messages.decode(msg.data, "application/protobuf;" + schema.name))
             if channel.topic == sim(keys.Topic.CAMERA_DEPTH) and counts[channel.topic] == 1:
@@ -75,6 +81,14 @@ def test_default_system_records_a_dressing_episode(tmp_path):
     seen = [f for f in features if len(f.esf) == 640 and len(f.vfh) == 308]
     assert len(seen) >= 0.95 * n, [f.empty_reason for f in features if not len(f.esf)][:5]
     assert all(300 <= f.points <= 3000 for f in seen), sorted(f.points for f in seen)[:: max(1, len(seen) // 10)]
+    # the estimator: a cloth state for the frames with descriptors (its input keeps the latest frame, so a slow
+    # frame may skip one), each nearer the true topology of its stamp than the episode's mean pose is
+    assert len(states) >= 0.9 * len(seen) and all(s.method == "temporal" and s.kind == "esf" for s in states)
+    assert {s.stamp_ns for s in states} <= {f.stamp_ns for f in seen}
+    est = np.asarray([s.values for s in states])
+    true = np.asarray([truth_at[s.stamp_ns] for s in states])
+    spread = np.sqrt(((true - true.mean(axis=0)) ** 2).mean())
+    assert np.sqrt(((est - true) ** 2).mean()) < 0.5 * spread, (np.sqrt(((est - true) ** 2).mean()), spread)
     assert (depth.shape == (424, 512)) and 0.3 < float(np.median(depth[depth > 0])) < 5.0
     poses = np.asarray(poses)
     collar_head = topology.POSE_NAMES.index("collar_head/writhe")
@@ -90,6 +104,8 @@ def test_default_system_records_a_dressing_episode(tmp_path):
     for entity in ("/perception-0/mask", "/perception-0/cloud", "/perception-0/features/box", "/perception-0/features/esf",
                    "/perception-0/features/vfh"):
         assert rec.rows[entity] >= 0.95 * n, entity
+    for entity in ("/estimator-0/cloth_state/sim-0/collar_head", "/estimator-0/cloth_state/sim-0/latent"):
+        assert rec.rows[entity] >= 0.9 * len(seen), entity
     assert "EncodedDepthImage:blob" in rec.columns["/sim-0/camera/kinect/depth"]
     assert "EncodedImage:blob" in rec.columns["/sim-0/camera/kinect/rgb"]
     assert rec.rows["/sim-0/scene/cloth/mesh"] >= n  # the cloth in every camera frame
@@ -99,5 +115,6 @@ def test_default_system_records_a_dressing_episode(tmp_path):
     assert not any("sim_time" in rec.times[e] for e in rec.times if e.endswith("/status"))
     assert rrd_tools.unresolved(rec) == [] and set(rec.timeline) == {"sim_time"}
     assert {"sim-0: scene", "kinect RGB", "kinect depth", "topology: collar_head", "service status",
-            "perception-0 mask", "sim-0 RGB and track box", "perception-0: T-shirt cloud", "ESF (640 bins)"} <= set(rec.names)
+            "perception-0 mask", "sim-0 RGB and track box", "perception-0: T-shirt cloud", "ESF (640 bins)",
+            "estimator-0: cloth state"} <= set(rec.names)
     assert not any(e.startswith("/synth") for e in rec.rows)  # test traffic stays out of the main job

@@ -9,6 +9,7 @@ import pytest
 from common.config import ConfigError, from_table, load_system, parse_system, service_config
 from common.transport import TransportConfig, TransportError, zenoh_config
 from deploy.launch import default_system_path
+from services.estimator.service import EstimatorConfig
 from services.logger.service import LoggerConfig
 
 
@@ -77,12 +78,14 @@ def test_system_file_replicas_instances_and_service_config():
 
 def test_embedded_system_files_load():
     s = load_system(default_system_path())
-    assert {e.name for e in s.services} == {"logger", "simulator", "perception"}  # the real system only: no test traffic
+    assert {e.name for e in s.services} == {"logger", "simulator", "perception", "estimator"}  # the real system only
     for path in default_system_path().parent.glob("*.toml"):
         system = load_system(path)
         for entry in system.services:
             if entry.name == "logger":
                 service_config(LoggerConfig, system, "logger")  # every blueprint section loads
+            if entry.name == "estimator":
+                service_config(EstimatorConfig, system, "estimator").validate()  # the model it names is shipped
 
 
 def test_bad_toml_is_one_clear_error(tmp_path):

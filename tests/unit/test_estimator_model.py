@@ -130,6 +130,7 @@ def test_temporal_tracking_without_ground_truth_beats_map():
     seq = slice(T, 2 * T)
     poses, var, path = m.track(noisy[seq])
     assert poses.shape == Z[seq].shape and path.shape == (T, 3) and (var > 0).all()
+    assert np.abs(np.diff(path, axis=0)).mean() < 0.5 * np.abs(np.diff(m.X.detach().numpy()[T:], axis=0)).mean() + 0.05
     err_t = np.sqrt(((poses - Z[seq]) ** 2).mean(axis=1)).mean()
     err_map = np.mean([np.sqrt(((m.map_pose(m.infer_shared(noisy[i]))[0] - Z[i]) ** 2).mean()) for i in range(T, 2 * T, 5)])
     err_exh = np.mean([np.sqrt(((m.exhaustive_pose(m.infer_shared(noisy[i]), Z[i])[0] - Z[i]) ** 2).mean())
@@ -160,3 +161,36 @@ def test_a_model_file_round_trips_and_refuses_other_features(tmp_path):
     torch.save({"format": "other"}, tmp_path / "other.pt")
     with pytest.raises(ValueError, match="not a valet.shared_gplvm/1 model file"):
         ModelFile.load(tmp_path / "other.pt")
+
+
+def test_inference_objective_gradient_matches_finite_differences_and_predictions_match_the_gp():
+    Y, Z, _ = two_views(seed=6)
+    m = SharedGPLVM(Y, Z, _cfg(back_constraint=True, dynamics=True, iterations=30), sequences=(T, T)).fit()
+    post = m.posterior()
+    frame = post.frame(Y[11] + 0.1)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        x = post.y.X[rng.integers(len(Y))] + 0.3 * rng.normal(size=post.sy)
+        value, grad = frame.nll(x)
+        eps = 1e-6
+        fd = np.array([(frame.nll(x + eps * e)[0] - frame.nll(x - eps * e)[0]) / (2 * eps) for e in np.eye(len(x))])
+        assert np.allclose(grad, fd, rtol=1e-5, atol=1e-6 * max(1.0, abs(value))), (grad, fd)
+    # the numpy posterior is the GP's: mean K*(K + s2 I)^-1 Z and variance, written out in torch here
+    with torch.no_grad():
+        _, xz = m.split(m.X)
+        p = m.z_kernel
+        K = m._view_kernel(p, xz) + (torch.exp(p["log_noise"]) + m.JITTER) * torch.eye(len(xz), dtype=xz.dtype)
+        xnew = xz[:4] + 0.2
+        Ks = m._view_kernel(p, xnew, xz)
+        mean = Ks @ torch.linalg.solve(K, m.Z)
+        var = torch.exp(p["log_variance"]) - (Ks * torch.linalg.solve(K, Ks.T).T).sum(1) + torch.exp(p["log_noise"])
+    x_full = np.hstack([xnew[:, :1].numpy(), np.zeros((4, 1)), xnew[:, 1:].numpy()])
+    got_mean, got_var = m.predict_z(x_full)
+    assert np.allclose(got_mean, mean.numpy() * m.z_scale + m.z_mean, atol=1e-8)
+    assert np.allclose(got_var, var.numpy(), atol=1e-8)
+    # the factored candidate search is the pose mapping at (x_S, X_Z_i) for every training X_Z_i
+    x_sy = post.y.X[3] + 0.1
+    cand = np.hstack([np.repeat(x_sy[None], len(Y), axis=0), m.candidates_x_z()])
+    mean_c, var_c = post.z_at_candidates(x_sy)
+    want_mean, want_var = m.predict_z(cand)
+    assert np.allclose(mean_c * m.z_scale + m.z_mean, want_mean, atol=1e-8) and np.allclose(var_c, want_var, atol=1e-8)

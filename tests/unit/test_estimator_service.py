@@ -99,3 +99,41 @@ def test_a_missing_or_foreign_model_file_is_a_config_error(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"junk")
     with pytest.raises(ValueError, match="model: .*not a model file"):
         EstimatorService(FakeBus(), EstimatorConfig(model=str(tmp_path / "junk.pt")), instance="estimator-0")
+
+
+def test_train_fits_a_model_on_recordings_and_serves_it_and_a_bad_request_keeps_the_old(model_path, tmp_path):
+    from tests.unit.test_estimator_dataset import _record
+
+    path, Y, _ = model_path
+    rec = tmp_path / "trial.mcap"
+    _record(rec, (12, 10))
+    bus = FakeBus()
+    svc = EstimatorService(bus, EstimatorConfig(model=str(path)), instance="estimator-0")
+    sel = keys.queryable("estimator", "estimator-0", keys.Topic.TRAIN)
+
+    def train(**kw):
+        (reply,) = bus.query(sel, *messages.encode(estimator_pb2.TrainRequest(**kw)), timeout_s=120.0)
+        return messages.decode(reply.payload, reply.encoding)
+
+    svc.start()
+    try:
+        bad = train(recordings=[str(tmp_path / "none.mcap")])
+        assert isinstance(bad, core_pb2.ErrorReply) and bad.code == "validation" and "no such file" in bad.message
+        empty = tmp_path / "empty.mcap"
+        from mcap_protobuf.writer import Writer
+        with open(empty, "wb") as f:
+            Writer(f).finish()
+        bad = train(recordings=[str(empty)])
+        assert bad.code == "validation" and "holds no perception features" in bad.message
+        assert svc.model.kind == "esf" and svc.model.feature_length == Y.shape[1]  # the old model still serves
+        _put(bus, _features(1, esf=Y[0]))
+        _wait(lambda: len(_states(bus)) == 1)
+        ok = train(recordings=[str(rec)], kind="vfh", pose="markers", iterations=20, out=str(tmp_path / "m.pt"))
+        assert isinstance(ok, estimator_pb2.TrainReply) and ok.frames == 22 and ok.kind == "vfh" and ok.pose == "markers"
+        assert ModelFile.load(tmp_path / "m.pt").kind == "vfh" and ok.metrics["frames"] == 22
+        _put(bus, _features(2, esf=Y[0], vfh=np.random.default_rng(1).random(308)))
+        _wait(lambda: len(_states(bus)) == 2)
+        state = _states(bus)[-1]
+        assert state.kind == "vfh" and state.pose == "markers" and len(state.values) == 36 and svc.trained == 1
+    finally:
+        svc.stop(drain_timeout_s=5.0)
