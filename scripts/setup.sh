@@ -60,9 +60,9 @@ want="$(cat pyproject.toml constraints.txt | sha256sum | cut -d' ' -f1)"
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   .venv/bin/python -m pip install -q --upgrade pip
   .venv/bin/python -m pip install -q -c constraints.txt -e ".${extra:+[$extra]}"
-  # Compile perception's numba kernels into their cache once (about 20 s on a fresh checkout), so the
-  # first run's perception is ready before the simulator's first frame.
-  .venv/bin/python -c "from services.perception import descriptors; descriptors.warm_up()" ||
-    echo "setup: warming perception's kernels failed: the first frames will wait for the compiler" >&2
+  # Compile perception's and the estimator's numba kernels into their caches once (tens of seconds on a
+  # fresh checkout), so the first run's services are ready before the simulator's first frame.
+  .venv/bin/python -c "from services.perception import descriptors; from services.estimator import kernels; descriptors.warm_up(); kernels.warm_up()" ||
+    echo "setup: warming perception's and the estimator's kernels failed: the first frames will wait for the compiler" >&2
   echo "$want" > "$stamp"
 fi

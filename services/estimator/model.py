@@ -24,6 +24,8 @@ import numpy as np
 import scipy.linalg
 import torch
 
+from services.estimator import kernels
+
 LOG_2PI = math.log(2.0 * math.pi)
 
 
@@ -428,64 +430,18 @@ class _Frame:
         return int(np.argmin(self.post.Y_sq - 2.0 * self._y_dot))
 
     def nll(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        m, n = self.post.y, len(self.a)
-        diff = x[None] - m.X
-        k = m.variance * np.exp(-0.5 * (diff * diff) @ m.inv_l2)
-        J = k[:, None] * (-diff * m.inv_l2)  # dk/dx, (N, d)
-        GK = self.post.G_Kinv @ k  # G k and K^-1 k in one product
-        Gk, Kk = GK[:n], GK[n:]
-        r2 = self.yy - 2.0 * k @ self.a + k @ Gk
-        v = m.variance - k @ Kk + m.noise
-        if v < 1e-9:
-            v, dv = 1e-9, np.zeros_like(x)
-        else:
-            dv = -2.0 * (Kk @ J)
-        dr2 = (2.0 * Gk - 2.0 * self.a) @ J
-        d = len(self.yn)
-        value = 0.5 * r2 / v + 0.5 * d * math.log(v)
-        grad = 0.5 * dr2 / v + (0.5 * d / v - 0.5 * r2 / v ** 2) * dv
+        """The value and gradient at x (d,) (``kernels.nll``)."""
+        m = self.post.y
+        grad = np.empty(len(x))
+        value = kernels.nll(np.asarray(x, np.float64), m.X, m.inv_l2, m.variance, m.noise, self.a, self.yy,
+                            self.post.G_Kinv, float(len(self.yn)), grad)
         return value, grad
 
     def fit(self, x0: np.ndarray, *, steps: int, tolerance: float = 1e-6) -> np.ndarray:
-        """argmin over (x_S, x_Y) of the (scaled) nll from x0: BFGS with a backtracking (Armijo) line search.
-
-        Written out rather than scipy's L-BFGS-B: on this 4-D problem the wrapper's per-iteration work cost
-        about as much as the objective itself (profiled), and a MAP estimate has 5 ms."""
-        scale = self.scale
-        x = np.array(x0, np.float64)
-        f, g = self.nll(x)
-        f, g = scale * f, scale * g
-        H = np.eye(len(x))
-        first = True
-        for _ in range(steps):
-            p = -H @ g
-            slope = float(g @ p)
-            if slope >= 0.0:  # not a descent direction: start the curvature again
-                H, p = np.eye(len(x)), -g
-                slope = float(g @ p)
-            t = 1.0
-            while True:
-                xn = x + t * p
-                fn, gn = self.nll(xn)
-                fn, gn = scale * fn, scale * gn
-                if fn <= f + 1e-4 * t * slope or t < 1e-10:
-                    break
-                t *= 0.5
-            if not fn <= f:
-                break
-            step, dg = xn - x, gn - g
-            x, f, g = xn, fn, gn
-            sy = float(step @ dg)
-            if sy > 1e-12:
-                if first:  # scale the first inverse Hessian to the curvature seen
-                    H = np.eye(len(x)) * (sy / float(dg @ dg))
-                    first = False
-                rho = 1.0 / sy
-                V = np.eye(len(x)) - rho * np.outer(step, dg)
-                H = V @ H @ V.T + rho * np.outer(step, step)
-            if np.abs(g).max() < tolerance:
-                break
-        return x
+        """argmin over (x_S, x_Y) of the nll (scaled by 1 / Dy when the views are balanced) from x0 (``kernels.bfgs``)."""
+        m = self.post.y
+        return kernels.bfgs(np.array(x0, np.float64), m.X, m.inv_l2, m.variance, m.noise, self.a, self.yy,
+                            self.post.G_Kinv, float(len(self.yn)), float(self.scale), int(steps), float(tolerance))
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ from common.errors import ServiceError
 from common.messages import estimator_pb2, perception_pb2
 from common.queries import QueryContext
 from common.service import Service
-from services.estimator import dataset
+from services.estimator import dataset, kernels
 from services.estimator.model import ModelFile, SharedGPLVMConfig, Tracker
 from services.estimator.training import fit_model
 
@@ -90,6 +90,7 @@ class EstimatorService(Service):
                    perception_pb2.ClothFeatures, mode="latest", name="features")
         self.queryable(keys.Topic.INFER, self._on_infer, estimator_pb2.InferRequest)
         self.queryable(keys.Topic.TRAIN, self._on_train, estimator_pb2.TrainRequest, max_pending=1)
+        kernels.warm_up()  # compiled (or loaded from numba's cache) now, not on the first frame
 
     def _vector(self, kind: str, values) -> np.ndarray:
         if self.model is None:

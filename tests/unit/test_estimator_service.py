@@ -60,13 +60,17 @@ def test_features_become_cloth_states_and_bad_ones_are_counted(model_path):
         _wait(lambda: svc.no_descriptors == 1)  # a `latest` input: one frame at a time, or the newest replaces it
         _put(bus, _features(3, esf=Y[0][:10]))  # another length: refused
         _wait(lambda: svc.errors.get("features") == 1)
+        nan = Y[1].copy()
+        nan[7] = np.nan
+        _put(bus, _features(5, esf=nan))  # NaN: refused by the input's validation, counted
+        _wait(lambda: svc.errors.get("validation") == 1)
         _put(bus, _features(4, esf=Y[1]))
         _wait(lambda: len(_states(bus)) == 2)
         first, second = _states(bus)
         assert [first.stamp_ns, second.stamp_ns] == [1, 4] and first.method == "temporal" and first.kind == "esf"
         assert list(first.names) == list(topology.POSE_NAMES) and len(first.values) == 12 and len(first.latent) == 3
         assert np.sqrt(((np.array(first.values) - Z[0]) ** 2).mean()) < 0.5 * Z.std()
-        assert svc.errors.get("features") == 1 and svc.no_descriptors == 1
+        assert svc.errors.get("features") == 1 and svc.errors.get("validation") == 1 and svc.no_descriptors == 1
     finally:
         svc.stop(drain_timeout_s=5.0)
 
