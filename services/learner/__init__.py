@@ -1,0 +1,1 @@
+"""Learner service: policy search over rollouts done by remote workers."""
