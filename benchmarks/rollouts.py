@@ -1,6 +1,7 @@
 """Rollout benchmark: the WorkerPool against direct calls to one worker, and 1 against 2 workers, in one run.
 
     python benchmarks/rollouts.py [--rollouts 4] [--rounds 8] [--steps 40]
+    python benchmarks/rollouts.py --learner [--rounds 6]
 
 Three simulator worker processes join a router in this process: one in namespace ``bench1``,
 two in ``bench2`` (a worker idles when it has no work, so the namespaces keep the 1-worker and
@@ -17,6 +18,14 @@ two workers (median of pool1 / pool2 with its range; goal >= 1.8x on 2 cores). T
 speed drifts between rounds by more than 2%, so the overhead is also measured inside each run,
 where drift cancels: the time a run takes over the workers' own rollout time (``wall_time_s``
 of each result), minus 1, for direct calls and for the pool.
+
+``--learner``: the learner's rollouts/s with 1 and 2 workers and its overhead against the WorkerPool alone. Each
+round runs, in rotating order, one CEM iteration of a learner run (``services.learner.run.Run.step``: 50
+candidates asked, turned into 351-step joint trajectories through the PCA space, sent, told, checkpointed)
+over the 1-worker and the 2-worker pool, and the same 50 requests through each pool alone (``pool.map``).
+Reported: rollouts/s of each (medians), the learner's overhead (median over rounds of learner / pool - 1,
+with its range; goal < 2%) and the scaling efficiency of the second worker (median of rate2 / (2 rate1);
+goal >= 0.9).
 """
 
 from __future__ import annotations
@@ -66,6 +75,7 @@ def main() -> None:
     ap.add_argument("--rollouts", type=int, default=4, help="rollouts per measurement")
     ap.add_argument("--rounds", type=int, default=8, help="rounds of the three measurements, order rotating")
     ap.add_argument("--steps", type=int, default=40, help="control steps per rollout (20 ms each)")
+    ap.add_argument("--learner", action="store_true", help="measure the learner over the pools instead")
     args = ap.parse_args()
 
     endpoint = loopback(free_port())
@@ -82,6 +92,9 @@ def main() -> None:
                                    timeout_s=600, namespace=ns)
             if not pools[ns].wait_for_workers(n, 120):
                 raise RuntimeError(f"{n} worker(s) of {ns} did not come up")
+        if args.learner:
+            learner_rounds(pools, args.rounds)
+            return
         reset = call(bus, keys.queryable("simulator", "sim-0", keys.Topic.RESET, ns="bench1"),
                      sim_pb2.ResetRequest(world="dressing", params=PARAMS), sim_pb2.StepResult, timeout_s=120)[0]
         reqs = requests(np.asarray(reset.observations["ctrl"].values), args.rollouts, args.steps)
@@ -143,6 +156,62 @@ def main() -> None:
     print(f"| share of the 2-worker run both workers are busy | {spread(busy, '{:.1%}')} |")
     print(f"\n2-worker pool: {st.completed} completed, per worker " +
           ", ".join(f"{w.instance} {w.done}" for w in st.workers.values()) + f", re-sent {st.resent}")
+
+
+def learner_rounds(pools: dict[str, WorkerPool], rounds: int) -> None:
+    import tempfile
+
+    import torch
+
+    from services.learner.run import Run, RunSpec
+
+    torch.set_num_threads(1)
+
+    class Recording(Run):
+        """A run that keeps the requests of its latest iteration, for the pool alone to send again."""
+
+        def requests(self, u):
+            self.sent = super().requests(u)
+            return self.sent
+
+    spec = RunSpec(space="pca", budget=50 * (rounds + 1), population=50, workers=1)
+    runs: dict[str, Recording] = {}
+    ckpt = Path(tempfile.mkdtemp(prefix="valet-bench-"))
+    for ns in ("bench1", "bench2"):
+        runs[ns] = Recording(spec, pools[ns], checkpoint=ckpt / f"{ns}.ckpt")
+        runs[ns].prepare()
+        list(pools[ns].map(runs[ns].requests(np.zeros((2, runs[ns].policy.size))), timeout=600))  # warm-up
+    times: dict[str, list[float]] = {k: [] for k in ("learner1", "pool1", "learner2", "pool2")}
+
+    def learner(ns: str) -> None:
+        t0 = time.perf_counter()
+        runs[ns].step()
+        times[f"learner{ns[-1]}"].append(time.perf_counter() - t0)
+
+    def pool_alone(ns: str) -> None:
+        reqs = runs[ns].sent  # the latest iteration's 50 requests (before the first: the warm-up's, topped up)
+        reqs = (reqs * spec.population)[: spec.population]
+        t0 = time.perf_counter()
+        list(pools[ns].map(reqs, timeout=600))
+        times[f"pool{ns[-1]}"].append(time.perf_counter() - t0)
+
+    steps = [lambda: learner("bench1"), lambda: pool_alone("bench1"), lambda: learner("bench2"), lambda: pool_alone("bench2")]
+    for r in range(rounds):
+        for k in range(4):
+            steps[(r + k) % 4]()
+    med = {k: statistics.median(v) for k, v in times.items()}
+    n = spec.population
+    over1 = [a / b - 1 for a, b in zip(times["learner1"], times["pool1"])]
+    over2 = [a / b - 1 for a, b in zip(times["learner2"], times["pool2"])]
+    eff = [a / (2 * b) for a, b in zip(times["learner1"], times["learner2"])]
+    print(f"\nLearner: one CEM iteration ({n} rollouts, PCA space, 351-step trajectories without cloth) per measurement; "
+          f"{rounds} rounds in rotating order")
+    print("\n| measurement | time (median) | rollouts/s | against |\n|---|---|---|---|")
+    print(f"| WorkerPool alone, 1 worker | {med['pool1']:.2f} s | {n / med['pool1']:.2f} | baseline |")
+    print(f"| learner, 1 worker | {med['learner1']:.2f} s | {n / med['learner1']:.2f} | {spread(over1, '{:+.2%}')} vs the pool alone (goal < +2%) |")
+    print(f"| WorkerPool alone, 2 workers | {med['pool2']:.2f} s | {n / med['pool2']:.2f} | baseline |")
+    print(f"| learner, 2 workers | {med['learner2']:.2f} s | {n / med['learner2']:.2f} | {spread(over2, '{:+.2%}')} vs the pool alone (goal < +2%) |")
+    print(f"\nScaling efficiency of the second worker (learner, rate2 / (2 rate1)): {spread(eff, '{:.3f}')} (goal >= 0.9)")
 
 
 if __name__ == "__main__":

@@ -56,6 +56,10 @@ class Topic:
     MASK = "mask"
     # estimator streams
     CLOTH_STATE = "cloth_state"
+    # learner streams
+    PROGRESS = "progress"
+    POLICY = "policy"
+    PLAYED = "played"
     # sample source (the synthetic sensor stream of the foundation)
     SCALARS = "scalars"
     POINTS = "points"

@@ -3,6 +3,8 @@
     valet launch [SYSTEM.toml]          run a system (router, services, supervision)
     valet <service> [flags]             run one service process (logger, synth, simulator, ...)
     valet rollout --world W ...         run rollouts over every live simulator worker
+    valet train [--space bgplvm ...]    start a policy-search run on a live learner and follow it
+    valet learner reconstruction|curves the learner's experiments (a system of workers of their own)
     valet replay FILE.mcap [--rate X]   publish a recording back onto Zenoh
     valet mcap recover BROKEN FIXED     rebuild a finished MCAP from a truncated one
     valet view FILE.rrd [--port P]      open a Rerun recording in Rerun's web viewer (served until Ctrl-C)
@@ -11,9 +13,15 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
-from deploy import graph
+# One BLAS/OpenMP thread a process, before numpy loads, as the launcher gives every service: measured on the
+# 2-core machine, `valet learner reconstruction` ran about 10x slower with the default threads fighting.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+from deploy import graph  # noqa: E402
 
 
 def _usage() -> int:

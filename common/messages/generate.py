@@ -33,6 +33,9 @@ def _foxglove_descriptors(path: Path) -> None:
     path.write_bytes(descriptor_set([f"foxglove.{name}" for name in sorted(wanted)]))
 
 
+_SIBLING_IMPORT = re.compile(r"^import (\w+_pb2)", re.M)
+
+
 def generate(out_dir: Path) -> list[Path]:
     from grpc_tools import protoc  # test/dev dependency only
 
@@ -46,7 +49,9 @@ def generate(out_dir: Path) -> list[Path]:
         raise RuntimeError(f"protoc failed with {rc}")
     out = sorted(p for p in out_dir.iterdir() if p.name.endswith(("_pb2.py", "_pb2.pyi")))
     for p in out:
-        p.write_text(_FOXGLOVE_IMPORT.sub(r"from foxglove_schemas_protobuf import \1", p.read_text()))
+        text = _FOXGLOVE_IMPORT.sub(r"from foxglove_schemas_protobuf import \1", p.read_text())
+        # protoc writes an import of a sibling .proto as a top-level module; ours live in this package
+        p.write_text(_SIBLING_IMPORT.sub(r"from common.messages import \1", text))
     return out
 
 

@@ -208,6 +208,7 @@ class RerunStreamer:
         self._scene: dict[str, bytes] = {}
         self._mesh_faces: dict[str, bytes] = {}
         self._trails: dict[str, _Trail] = {}
+        self._curves: dict[str, list[float]] = {}
         self._styled: set[str] = set()
         self._faults: dict[str, int] = {}
 
@@ -443,6 +444,22 @@ class RerunStreamer:
         self._scalars(f"{base}/variance", {"variance": msg.variance})
         if len(msg.latent):
             self._latent_trail(base, np.asarray(msg.latent, np.float64), msg.stamp_ns)
+
+    def _log_valet_LearningProgress(self, entity: str, inst: str, msg) -> None:
+        """Under ``<entity>/<run>``: ``reward`` (best so far, the iteration's mean, best and elite mean) and
+        ``rate`` plots on the ``rollouts`` timeline (the stamp is the wall clock: the run is not in simulation
+        time), and ``curve``, the best reward by iteration as a static bar chart, which every timeline shows."""
+        base = f"{entity}/{_segment(msg.run or 'run')}"
+        self.rec.set_time("rollouts", sequence=int(msg.rollouts))
+        self._scalars(base, {"reward/best_so_far": msg.best_so_far, "reward/iteration_mean": msg.reward_mean,
+                             "reward/iteration_best": msg.reward_best, "reward/elite_mean": msg.reward_elite,
+                             "rate/rollouts_per_s": msg.rollouts_per_s})
+        curve = self._curves.setdefault(base, [])
+        if msg.iteration < 1 or msg.iteration > len(curve) + 1:
+            curve.clear()  # a new run under the same name, or a resumed one seen from its middle
+        del curve[max(0, msg.iteration - 1):]
+        curve.append(float(msg.best_so_far))
+        self._put(f"{base}/curve", rr.BarChart(np.asarray(curve, np.float64)), "barchart", static=True)
 
     def _latent_trail(self, base: str, x: np.ndarray, stamp_ns: int) -> None:
         """The path and, at its end, the point: one entity and one log call for each of 3-D and 2-D (their colour

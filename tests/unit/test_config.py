@@ -10,6 +10,7 @@ from common.config import ConfigError, from_table, load_system, parse_system, se
 from common.transport import TransportConfig, TransportError, zenoh_config
 from deploy.launch import default_system_path
 from services.estimator.service import EstimatorConfig
+from services.learner.service import LearnerConfig
 from services.logger.service import LoggerConfig
 
 
@@ -78,7 +79,7 @@ def test_system_file_replicas_instances_and_service_config():
 
 def test_embedded_system_files_load():
     s = load_system(default_system_path())
-    assert {e.name for e in s.services} == {"logger", "simulator", "perception", "estimator"}  # the real system only
+    assert {e.name for e in s.services} == {"logger", "simulator", "perception", "estimator", "learner"}  # the real system only
     for path in default_system_path().parent.glob("*.toml"):
         system = load_system(path)
         for entry in system.services:
@@ -86,6 +87,8 @@ def test_embedded_system_files_load():
                 service_config(LoggerConfig, system, "logger")  # every blueprint section loads
             if entry.name == "estimator":
                 service_config(EstimatorConfig, system, "estimator").validate()  # the model it names is shipped
+            if entry.name == "learner":
+                service_config(LearnerConfig, system, "learner").validate()
 
 
 def test_bad_toml_is_one_clear_error(tmp_path):
