@@ -83,7 +83,7 @@ class RunSpec:
     init_std: float = 1.5
     """exploration std of the whitened parameters: a fraction of each dimension's range (policy.py)"""
     min_std: float = 0.05
-    """CEM's std floor (whitened units): without it 5 elites of 50 collapse the search in a few iterations"""
+    """CEM's std floor (whitened units), against its premature convergence with 5 elites of 50 (Szita & Lorincz 2006)"""
     smoothing: float = 0.7
     """CEM's refit blend (1: the seed's plain refit)"""
     target_reward: float | None = None

@@ -219,3 +219,27 @@ def test_nan_rewards_and_no_worker_get_error_replies_and_the_learner_keeps_servi
     ping = call(bus, keys.queryable("learner", "learner-0", keys.Topic.PING), learner_pb2.LearnerStatusRequest(),
                 messages.core_pb2.Status, timeout_s=10)[0]
     assert ping.state == "running" and ping.error_counts["reward"] >= 1 and ping.error_counts["unavailable"] >= 1
+
+
+@pytest.mark.slow
+def test_the_topology_reward_is_fitted_to_dressed_demonstrations_with_cloth(router, system):
+    """With cloth: the target from the dressed demonstrations, and a demonstration scoring above the start state."""
+    session, _ = router
+    bus = ZenohBus(session, owns_session=False)
+    for i in range(2):
+        system("simulator", f"sim-{i}")
+    pool = WorkerPool(bus, service="simulator", queryable=keys.Topic.ROLLOUT, reply_type=sim_pb2.RolloutResult, timeout_s=900)
+    try:
+        spec = dataclasses.replace(SPEC, reward="topology", budget=2, population=2, elites=1, demo_postures_deg=(70.0, 80.0))
+        run = Run(spec, pool)
+        run.prepare()
+        reward = run.topology_reward
+        collar = reward.names.index("collar_head/writhe")
+        assert 0.3 < reward.target[collar] < 1.0  # a dressed collar around the head, as the demonstrations left it
+        demo = run.demonstrations([75.0], cloth=True)[0]
+        states = np.asarray(demo.series["topology"].values).reshape(-1, 12)
+        assert demo.success and reward(states[-1]) > 0 > reward(states[0])
+        run.run()
+        assert run.state == "done" and np.isfinite(run.best_reward)
+    finally:
+        pool.close()

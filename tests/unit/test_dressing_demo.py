@@ -117,12 +117,27 @@ def _posture_episode(posture: tuple[float, float]) -> dict:
     return _episode(DressingParams(head_inclination_deg=head, shoulder_inclination_deg=shoulder))
 
 
-@pytest.fixture(scope="module")
-def every_posture() -> dict:
-    """The demonstration of every distinct posture on the 512-vertex shirt, two processes at a time (2 cores)."""
+DEFAULT_POSTURES = [(30.0, 65.0), (30.0, 75.0), (45.0, 70.0), (45.0, 80.0)]
+"""the default run's postures: both head inclinations and the shoulder's range, four episodes in two rounds of
+two processes (the other three of the seven cost two rounds more: they run with -m slow)"""
+OTHER_POSTURES = [p for p in ALL_POSTURES if p not in DEFAULT_POSTURES]
+
+
+def _episodes(postures: list[tuple[float, float]]) -> dict:
+    """The demonstration of each posture on the 512-vertex shirt, two processes at a time (2 cores)."""
     ctx = multiprocessing.get_context("spawn")  # no fork of a process that may hold threads
     with concurrent.futures.ProcessPoolExecutor(max_workers=2, mp_context=ctx) as pool:
-        return dict(zip(ALL_POSTURES, pool.map(_posture_episode, ALL_POSTURES)))
+        return dict(zip(postures, pool.map(_posture_episode, postures)))
+
+
+@pytest.fixture(scope="module")
+def every_posture() -> dict:
+    return _episodes(DEFAULT_POSTURES)
+
+
+@pytest.fixture(scope="module")
+def other_postures() -> dict:
+    return _episodes(OTHER_POSTURES)
 
 
 def test_demonstration_dresses_the_coarse_shirt() -> None:
@@ -130,10 +145,16 @@ def test_demonstration_dresses_the_coarse_shirt() -> None:
     _check(_episode(DressingParams(cloth_spacing_m=0.04)))
 
 
-@pytest.mark.parametrize("head,shoulder", ALL_POSTURES)
+@pytest.mark.parametrize("head,shoulder", DEFAULT_POSTURES)
 def test_demonstration_dresses_every_posture(every_posture, head: float, shoulder: float) -> None:
-    """Learner postures (shoulder 65-80, head 30) and the estimator's six, on the 512-vertex shirt."""
+    """Learner postures (shoulder 65-80, head 30) and the estimator's (head 30 and 45), on the 512-vertex shirt."""
     _check(every_posture[(head, shoulder)])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("head,shoulder", OTHER_POSTURES)
+def test_demonstration_dresses_the_other_postures(other_postures, head: float, shoulder: float) -> None:
+    _check(other_postures[(head, shoulder)])
 
 
 @pytest.mark.slow
