@@ -24,8 +24,8 @@ round runs, in rotating order, one CEM iteration of a learner run (``services.le
 candidates asked, turned into 351-step joint trajectories through the PCA space, sent, told, checkpointed)
 over the 1-worker and the 2-worker pool, and the same 50 requests through each pool alone (``pool.map``).
 Reported: rollouts/s of each (medians), the learner's overhead (median over rounds of learner / pool - 1,
-with its range; goal < 2%) and the scaling efficiency of the second worker (median of rate2 / (2 rate1);
-goal >= 0.9).
+with its range; goal < 2%), the same inside each iteration (its time over its wait on the pool, minus 1:
+drift cancels), and the scaling efficiency of the second worker (median of rate2 / (2 rate1); goal >= 0.9).
 """
 
 from __future__ import annotations
@@ -174,6 +174,12 @@ def learner_rounds(pools: dict[str, WorkerPool], rounds: int) -> None:
             self.sent = super().requests(u)
             return self.sent
 
+        def _results(self, requests):
+            t0 = time.perf_counter()
+            out = super()._results(requests)
+            self.waited = time.perf_counter() - t0
+            return out
+
     spec = RunSpec(space="pca", budget=50 * (rounds + 1), population=50, workers=1)
     runs: dict[str, Recording] = {}
     ckpt = Path(tempfile.mkdtemp(prefix="valet-bench-"))
@@ -182,11 +188,14 @@ def learner_rounds(pools: dict[str, WorkerPool], rounds: int) -> None:
         runs[ns].prepare()
         list(pools[ns].map(runs[ns].requests(np.zeros((2, runs[ns].policy.size))), timeout=600))  # warm-up
     times: dict[str, list[float]] = {k: [] for k in ("learner1", "pool1", "learner2", "pool2")}
+    inside: dict[str, list[float]] = {"1": [], "2": []}
 
     def learner(ns: str) -> None:
         t0 = time.perf_counter()
         runs[ns].step()
-        times[f"learner{ns[-1]}"].append(time.perf_counter() - t0)
+        dt = time.perf_counter() - t0
+        times[f"learner{ns[-1]}"].append(dt)
+        inside[ns[-1]].append(dt / runs[ns].waited - 1)  # the learner's own work over its wait on the pool
 
     def pool_alone(ns: str) -> None:
         reqs = runs[ns].sent  # the latest iteration's 50 requests (before the first: the warm-up's, topped up)
@@ -212,6 +221,10 @@ def learner_rounds(pools: dict[str, WorkerPool], rounds: int) -> None:
     print(f"| WorkerPool alone, 2 workers | {med['pool2']:.2f} s | {n / med['pool2']:.2f} | baseline |")
     print(f"| learner, 2 workers | {med['learner2']:.2f} s | {n / med['learner2']:.2f} | {spread(over2, '{:+.2%}')} vs the pool alone (goal < +2%) |")
     print(f"\nScaling efficiency of the second worker (learner, rate2 / (2 rate1)): {spread(eff, '{:.3f}')} (goal >= 0.9)")
+    print("\nThe learner's overhead measured inside each iteration, where drift cancels (its whole iteration over the time "
+          "it waited on the pool's replies, minus 1: asking, decoding 50 trajectories, building the requests, telling, "
+          "the checkpoint):\n")
+    print(f"| 1 worker | {spread(inside['1'], '{:+.2%}')} |\n|---|---|\n| 2 workers | {spread(inside['2'], '{:+.2%}')} |")
 
 
 if __name__ == "__main__":
