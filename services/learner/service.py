@@ -218,7 +218,8 @@ class LearnerService(Service):
             self._fail(run, RunFailed("internal", f"{type(exc).__name__}: {exc}"))
             return
         if run.state == "done":
-            msg = policy_message(run)
+            # the latent model lives in the run's checkpoint (with the policy and the optimiser's state)
+            msg = policy_message(run, model=str(run.checkpoint) if run.spec.space != "joint" else "")
             path = Path(self.config.checkpoint_dir) / f"{run.spec.name}.policy.pb"
             path.write_bytes(msg.SerializeToString())
             self.policy.publish(msg)

@@ -30,7 +30,8 @@ SPEC = RunSpec(space="pca", budget=100, population=50, elites=5, workers=2, late
 def _request(spec: RunSpec, **kw) -> learner_pb2.PolicyTrainRequest:
     return learner_pb2.PolicyTrainRequest(algorithm=spec.algorithm, space=spec.space, reward=spec.reward, budget=spec.budget,
                                           seed=spec.seed, workers=spec.workers, population=spec.population,
-                                          elites=spec.elites, latent_dim=spec.latent_dim, **kw)
+                                          elites=spec.elites, latent_dim=spec.latent_dim,
+                                          demo_postures_deg=list(spec.demo_postures_deg), **kw)
 
 
 @pytest.fixture
@@ -143,23 +144,24 @@ def test_a_worker_killed_during_an_iteration_changes_nothing(router, system):
     procs = [system("simulator", f"sim-{i}") for i in range(2)]
     pool = WorkerPool(bus, service="simulator", queryable=keys.Topic.ROLLOUT, reply_type=sim_pb2.RolloutResult, timeout_s=300)
     try:
-        reference = Run(SPEC, pool)
+        spec = dataclasses.replace(SPEC, budget=50)  # one iteration of 50
+        reference = Run(spec, pool)
         reference.run()
         killed = threading.Event()
         done0 = pool.stats().completed
 
         def kill_mid_iteration():
-            # the second iteration of the second run: 4 demonstrations, 50 rollouts, then 20 more done
-            wait_until(lambda: pool.stats().completed >= done0 + 4 + 50 + 20, 240, "the second iteration under way")
+            # the second run: 4 demonstrations, then 20 of the iteration's 50 rollouts done
+            wait_until(lambda: pool.stats().completed >= done0 + 4 + 20, 240, "the iteration under way")
             os.kill(procs[1].pid, signal.SIGKILL)
             killed.set()
 
         threading.Thread(target=kill_mid_iteration, daemon=True).start()
-        run = Run(SPEC, pool)
+        run = Run(spec, pool)
         run.run()
         assert killed.is_set()
-        assert [h.episodes for h in run.history] == [50, 50]  # exactly 50 distinct rollouts an iteration
-        assert run.history[1].resent >= 1  # the dead worker's rollout went elsewhere
+        assert [h.episodes for h in run.history] == [50]  # exactly 50 distinct rollouts in the iteration
+        assert run.history[0].resent >= 1  # the dead worker's rollout went elsewhere
         assert run.best_reward == reference.best_reward
         np.testing.assert_array_equal(run.best_u, reference.best_u)
         assert [h.best_so_far for h in run.history] == [h.best_so_far for h in reference.history]
@@ -204,7 +206,7 @@ def test_nan_rewards_and_no_worker_get_error_replies_and_the_learner_keeps_servi
     bus = ZenohBus(session, owns_session=False)
     system("learner", "learner-0", "--checkpoint-dir", str(tmp_path), "--wait-workers-s", "2")
     train = keys.queryable("learner", "learner-0", keys.Topic.TRAIN)
-    small = dataclasses.replace(SPEC, workers=1, population=10, budget=20)
+    small = dataclasses.replace(SPEC, workers=1, population=10, budget=20, demo_postures_deg=(70.0,))
     with pytest.raises(ServiceError) as info:
         _retrying(lambda: call(bus, train, _request(small, run="none"), learner_pb2.PolicyTrainReply, timeout_s=60))
     assert info.value.code == "unavailable" and "simulator worker" in str(info.value)

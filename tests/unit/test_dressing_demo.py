@@ -117,9 +117,9 @@ def _posture_episode(posture: tuple[float, float]) -> dict:
     return _episode(DressingParams(head_inclination_deg=head, shoulder_inclination_deg=shoulder))
 
 
-DEFAULT_POSTURES = [(30.0, 65.0), (30.0, 75.0), (45.0, 70.0), (45.0, 80.0)]
-"""the default run's postures: both head inclinations and the shoulder's range, four episodes in two rounds of
-two processes (the other three of the seven cost two rounds more: they run with -m slow)"""
+DEFAULT_POSTURES = [(30.0, 65.0), (45.0, 80.0)]
+"""the default run's postures: both head inclinations and the ends of the shoulder's range, one round of two
+processes (the other five of the seven cost three rounds more: they run with -m slow)"""
 OTHER_POSTURES = [p for p in ALL_POSTURES if p not in DEFAULT_POSTURES]
 
 
