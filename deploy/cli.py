@@ -16,8 +16,9 @@ from __future__ import annotations
 import os
 import sys
 
-# One BLAS/OpenMP thread a process, before numpy loads, as the launcher gives every service: measured on the
-# 2-core machine, `valet learner reconstruction` ran about 10x slower with the default threads fighting.
+# One BLAS/OpenMP thread a process, before numpy loads, as the launcher gives every service: on the 2-core
+# machine `valet learner reconstruction` (3-D only) had not finished after 12 minutes with the default threads,
+# and took about 4 with one (a one-off observation while it was written).
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
