@@ -302,7 +302,7 @@ def curves_main(args: CurvesArgs, console: Console) -> dict:
                 t0 = time.monotonic()
                 run = Run(spec, pool, space_cache=cache)
                 run.prepare()
-                initial = float(run.rewards(run._results(run.requests(np.zeros((1, run.policy.size)))))[0])
+                initial = float(run.evaluate(np.zeros(run.policy.size))[0])
                 run.run()
                 console.print(f"{spec.name}: best {run.best_reward:.3f} after {run.rollouts} rollouts "
                               f"({time.monotonic() - t0:.0f} s, initial {initial:.3f})")

@@ -346,6 +346,10 @@ class Run:
                                        trajectory=trajectory_message(j), episode_id=f"{self.spec.name}/{it + 1}/{k}")
                 for k, j in enumerate(joints)]
 
+    def evaluate(self, u: np.ndarray) -> np.ndarray:
+        """(B,) rewards of whitened parameters (B, P), rolled out over the pool; the optimiser is not told."""
+        return self.rewards(self._results(self.requests(np.atleast_2d(u))))
+
     def step(self) -> Iteration:
         """One iteration: ask, roll out over the pool, tell, checkpoint."""
         opt = self.optimizer

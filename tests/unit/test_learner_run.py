@@ -142,7 +142,7 @@ def test_cem_run_improves_and_records_each_iteration():
     assert all(r.params["shoulder_inclination_deg"] == 75.0 and r.params["cloth"] == 0.0 for r in rollouts)
     initial = Run(SMALL, KinematicPool())
     initial.prepare()
-    r0 = initial.rewards(initial._results(initial.requests(np.zeros((1, initial.policy.size)))))[0]
+    r0 = initial.evaluate(np.zeros(initial.policy.size))[0]
     assert run.best_reward > r0
     assert [h.best_so_far for h in run.history] == sorted(h.best_so_far for h in run.history)
 
