@@ -50,6 +50,9 @@ class Topic:
     REWARD = "reward"
     EPISODE = "episode"
     CAMERA_PREFIX = "camera/kinect"  # the three camera streams above share it
+    FOOT_FORCES = "feet/forces"  # walking world: sole corner forces (valet.Scalars), newtons
+    ZMP = "zmp"  # walking world: measured ZMP, the centre of pressure of the sole forces
+    COM = "com"  # walking world: whole-body centre of mass
     # perception streams
     CLOUD = "cloud"
     FEATURES = "features"
@@ -60,6 +63,9 @@ class Topic:
     PROGRESS = "progress"
     POLICY = "policy"
     PLAYED = "played"
+    # gait streams
+    PLANNED = "planned"  # every plan answered or walked (valet.GaitPlan, without joints)
+    WALKED = "walked"  # a plan's run in physics and its figures (valet.WalkReport)
     # sample source (the synthetic sensor stream of the foundation)
     SCALARS = "scalars"
     POINTS = "points"
@@ -72,6 +78,8 @@ class Topic:
     CALIBRATE = "calibrate"
     INFER = "infer"
     TRAIN = "train"
+    PLAN = "plan"
+    WALK = "walk"
     PING = "ping"  # every service: answers its Status; the barrier of a stopping publisher
 
 

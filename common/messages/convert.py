@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.JointStates_pb2 import JointStates
 from foxglove_schemas_protobuf.PackedElementField_pb2 import PackedElementField
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
@@ -167,3 +169,34 @@ def tensor_array(msg: sim_pb2.Tensor) -> np.ndarray:
     if len(msg.values) != n:
         raise ValueError(f"tensor of shape {shape} needs {n} values, has {len(msg.values)}")
     return np.asarray(msg.values, dtype=np.float64).reshape(shape)
+
+
+def series_array(result: sim_pb2.RolloutResult, name: str) -> np.ndarray:
+    """One recorded observation of a rollout's result as a (steps, *shape) float64 array (KeyError: not recorded)."""
+    s = result.series[name] if name in result.series else None
+    if s is None:
+        raise KeyError(f"the rollout recorded no series {name!r}; it has {', '.join(sorted(result.series))}")
+    return np.asarray(s.values, dtype=np.float64).reshape(-1, *(int(d) for d in s.shape))
+
+
+# ----------------------------------------------------------------- robot state
+def joint_states(names, positions, velocities, *, stamp_ns: int) -> JointStates:
+    """A ``foxglove.JointStates`` of named joint positions (radians or metres) and velocities."""
+    js = JointStates()
+    set_stamp(js, stamp_ns)
+    for name, q, v in zip(names, np.asarray(positions, np.float64).tolist(), np.asarray(velocities, np.float64).tolist()):
+        js.joints.add(name=name, position=q, velocity=v)
+    return js
+
+
+def frame_transforms(edges, *, stamp_ns: int) -> FrameTransforms:
+    """A ``foxglove.FrameTransforms`` of frame-tree edges: each with ``parent``, ``child``, ``translation`` (3),
+    ``quaternion_wxyz`` (4) and ``stamp_ns`` (None: the message's ``stamp_ns``)."""
+    tf = FrameTransforms()
+    for e in edges:
+        ft = tf.transforms.add(parent_frame_id=e.parent, child_frame_id=e.child)
+        set_stamp(ft, stamp_ns if e.stamp_ns is None else e.stamp_ns)
+        ft.translation.x, ft.translation.y, ft.translation.z = (float(x) for x in e.translation)
+        w, x, y, z = (float(v) for v in e.quaternion_wxyz)
+        ft.rotation.w, ft.rotation.x, ft.rotation.y, ft.rotation.z = w, x, y, z
+    return tf

@@ -254,6 +254,22 @@ class TopologyState(_message.Message):
     reward: float
     def __init__(self, stamp_ns: _Optional[int] = ..., names: _Optional[_Iterable[str]] = ..., values: _Optional[_Iterable[float]] = ..., reward: _Optional[float] = ...) -> None: ...
 
+class PointStamped(_message.Message):
+    __slots__ = ("stamp_ns", "frame_id", "x", "y", "z", "valid")
+    STAMP_NS_FIELD_NUMBER: _ClassVar[int]
+    FRAME_ID_FIELD_NUMBER: _ClassVar[int]
+    X_FIELD_NUMBER: _ClassVar[int]
+    Y_FIELD_NUMBER: _ClassVar[int]
+    Z_FIELD_NUMBER: _ClassVar[int]
+    VALID_FIELD_NUMBER: _ClassVar[int]
+    stamp_ns: int
+    frame_id: str
+    x: float
+    y: float
+    z: float
+    valid: bool
+    def __init__(self, stamp_ns: _Optional[int] = ..., frame_id: _Optional[str] = ..., x: _Optional[float] = ..., y: _Optional[float] = ..., z: _Optional[float] = ..., valid: _Optional[bool] = ...) -> None: ...
+
 class EpisodeSummary(_message.Message):
     __slots__ = ("stamp_ns", "episode_id", "world", "steps", "total_reward", "success", "wall_time_s")
     STAMP_NS_FIELD_NUMBER: _ClassVar[int]

@@ -54,5 +54,6 @@ def panels(index: EntityIndex) -> list[Panel]:
             right.append(rrb.Grid(*plots, grid_columns=2))
         layout = rrb.Horizontal(scene, rrb.Vertical(*right, row_shares=[2, 3] if len(right) == 2 else None),
                                 column_shares=[3, 2]) if right else scene
-        out.append(Panel(tab=f"{inst}: dressing scene", part=layout))
+        world = "walking" if index.has(f"{inst}/{Topic.ZMP}") else "dressing"
+        out.append(Panel(tab=f"{inst}: {world} scene", part=layout))
     return out

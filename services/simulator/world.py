@@ -267,6 +267,7 @@ class WorldEntry:
 
 WORLDS: dict[str, WorldEntry] = {
     "dressing": WorldEntry("services.simulator.dressing.env", "DressingWorld", "DressingParams"),
+    "walking": WorldEntry("services.simulator.walking.env", "WalkingWorld", "WalkingParams"),
 }
 """every world, by name"""
 

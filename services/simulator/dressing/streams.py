@@ -58,19 +58,8 @@ def messages(f: SensorFrame) -> Iterator[tuple[str, Message]]:
     yield Topic.MARKERS, sim_pb2.MarkerSet(stamp_ns=t, frame_id="world", names=list(f.marker_names),
                                            positions=np.where(visible[:, None], mk, 0.0).ravel().tolist(),
                                            visible=visible.tolist())
-    js = JointStates()
-    convert.set_stamp(js, t)
-    for name, q, v in zip(f.joint_names, f.joint_positions, f.joint_velocities):
-        js.joints.add(name=name, position=float(q), velocity=float(v))
-    yield Topic.JOINTS, js
-    tf = FrameTransforms()
-    for e in f.tf:
-        ft = tf.transforms.add(parent_frame_id=e.parent, child_frame_id=e.child)
-        convert.set_stamp(ft, t if e.stamp_ns is None else e.stamp_ns)
-        ft.translation.x, ft.translation.y, ft.translation.z = (float(x) for x in e.translation)
-        w, x, y, z = (float(v) for v in e.quaternion_wxyz)
-        ft.rotation.w, ft.rotation.x, ft.rotation.y, ft.rotation.z = w, x, y, z
-    yield Topic.TF, tf
+    yield Topic.JOINTS, convert.joint_states(f.joint_names, f.joint_positions, f.joint_velocities, stamp_ns=t)
+    yield Topic.TF, convert.frame_transforms(f.tf, stamp_ns=t)
     yield Topic.SCENE, f.scene
     yield Topic.REWARD, core_pb2.Scalars(stamp_ns=t, values={"total": f.reward, **f.rewards})
     if visible.all():
