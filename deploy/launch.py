@@ -10,6 +10,7 @@ another host's router instead of starting one and runs only the services of this
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
@@ -17,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -29,7 +31,8 @@ from rich.table import Table
 
 from common import keys, messages
 from common.config import ConfigError, SystemConfig, load_system
-from common.messages import core_pb2
+from common.client import WorkerPool
+from common.messages import core_pb2, sim_pb2
 from common.service import ServiceError, call
 from common.transport import DEFAULT_ROUTER_PORT, TransportConfig, open_session
 from common.bus import ZenohBus
@@ -300,6 +303,42 @@ class Launcher:
             except ServiceError as exc:
                 self.console.log(f"logger {c.instance}: {exc}")
         return files
+
+
+@contextlib.contextmanager
+def system_workers(system_file: Path, workers: int, *, timeout_s: float = 900.0) -> Iterator[WorkerPool]:
+    """Start ``system_file`` (it must run simulator workers) and yield a pool over its workers; stop it after.
+
+    ValueError for a file that cannot be read or runs no simulator; RuntimeError when the system or
+    ``workers`` workers are not live in time. ``timeout_s`` is each rollout's deadline.
+    """
+    try:
+        system = load_system(system_file)
+    except (ConfigError, OSError) as exc:
+        raise ValueError(f"--system: {exc}") from None
+    if "simulator" not in {s.name for s in system.services}:
+        raise ValueError(f"--system {system_file}: runs no simulator workers")
+    launcher = Launcher(system, log_level="warning")
+    bus = pool = None
+    try:
+        launcher.start_all()
+        missing = launcher.wait_ready(system.ready_timeout_s)
+        if missing:
+            raise RuntimeError(f"not ready within {system.ready_timeout_s:.0f} s: {', '.join(c.instance for c in missing)}")
+        ns = system.transport.namespace
+        bus = ZenohBus(open_session(TransportConfig(mode="peer", connect=launcher.router_endpoints, namespace=ns)))
+        pool = WorkerPool(bus, service="simulator", queryable=keys.Topic.ROLLOUT, reply_type=sim_pb2.RolloutResult,
+                          timeout_s=timeout_s, namespace=ns)
+        if not pool.wait_for_workers(workers, 60.0):
+            raise RuntimeError(f"fewer than {workers} simulator workers live")
+        yield pool
+    finally:
+        if pool is not None:
+            pool.close()
+        if bus is not None:
+            bus.close()
+        launcher.stop_all()
+        launcher.close()
 
 
 def run(args: LaunchArgs) -> int:

@@ -21,26 +21,20 @@ Results go to ``--out`` (JSON, written as they come); tables to the terminal (Ma
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import statistics
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import torch
 import tyro
 from rich.console import Console
 
-from common import keys
-from common.bus import ZenohBus
 from common.client import WorkerPool
-from common.config import ConfigError, load_system
 from common.messages import sim_pb2
-from common.transport import TransportConfig, open_session
 from services.learner.latent import GPLVM, PCA, BayesianGPLVM, reconstruction_rms
 from services.learner.policy import DEMO_STRIDE
 from services.learner.run import CLOTH_PARAMS, WORLD, Run, RunSpec, fetch_demonstrations, trajectory_message
@@ -51,38 +45,11 @@ SYSTEM = REPO / "deploy" / "systems" / "learner_workers.toml"
 OUT = REPO / "out" / "learner" / "experiments"
 
 
-@contextlib.contextmanager
-def worker_pool(system_file: Path, workers: int) -> Iterator[WorkerPool]:
+def worker_pool(system_file: Path, workers: int):
     """Start ``system_file`` (it must run simulator workers) and yield a pool over its workers; stop it after."""
-    from deploy.launch import Launcher  # the launcher pulls in deploy's graph; only these commands need it
+    from deploy.launch import system_workers  # the launcher pulls in deploy's graph; only these commands need it
 
-    try:
-        system = load_system(system_file)
-    except (ConfigError, OSError) as exc:
-        raise ValueError(f"--system: {exc}") from None
-    if "simulator" not in {s.name for s in system.services}:
-        raise ValueError(f"--system {system_file}: runs no simulator workers")
-    launcher = Launcher(system, log_level="warning")
-    bus = pool = None
-    try:
-        launcher.start_all()
-        missing = launcher.wait_ready(system.ready_timeout_s)
-        if missing:
-            raise RuntimeError(f"not ready within {system.ready_timeout_s:.0f} s: {', '.join(c.instance for c in missing)}")
-        ns = system.transport.namespace
-        bus = ZenohBus(open_session(TransportConfig(mode="peer", connect=launcher.router_endpoints, namespace=ns)))
-        pool = WorkerPool(bus, service="simulator", queryable=keys.Topic.ROLLOUT, reply_type=sim_pb2.RolloutResult,
-                          timeout_s=900.0, namespace=ns)
-        if not pool.wait_for_workers(workers, 60.0):
-            raise RuntimeError(f"fewer than {workers} simulator workers live")
-        yield pool
-    finally:
-        if pool is not None:
-            pool.close()
-        if bus is not None:
-            bus.close()
-        launcher.stop_all()
-        launcher.close()
+    return system_workers(system_file, workers)
 
 
 # ---------------------------------------------------------------------- 1. reconstruction

@@ -38,7 +38,7 @@ import numpy as np
 
 from common.client import WorkerPool
 from common.errors import ServiceError
-from common.messages import sim_pb2
+from common.messages import convert, sim_pb2
 from services.learner.optimizers import CEM, CMAES, FiniteDifference, Optimizer
 from services.learner.policy import SPACES, DmpPolicy, Space, fit_space
 
@@ -193,11 +193,6 @@ class TopologyReward:
         return float(((self.parts(state) - self.mu) / self.sigma).sum())
 
 
-def _series(result: sim_pb2.RolloutResult, name: str) -> np.ndarray:
-    s = result.series[name]
-    return np.asarray(s.values, dtype=np.float64).reshape(-1, *s.shape)
-
-
 def trajectory_message(joints: np.ndarray) -> sim_pb2.Trajectory:
     joints = np.asarray(joints, dtype=np.float64)
     return sim_pb2.Trajectory(dof=joints.shape[1], positions=joints.ravel().tolist())
@@ -303,7 +298,7 @@ class Run:
         if spec.reward == "topology":
             results = self.demonstrations(sorted(set(spec.demo_postures_deg) | {spec.target_posture_deg}), cloth=True)
             names = list(results[0].series["topology"].names)
-            self.topology_reward = TopologyReward.fit(names, [_series(r, "topology") for r in results],
+            self.topology_reward = TopologyReward.fit(names, [convert.series_array(r, "topology") for r in results],
                                                       [r.success for r in results])
         self.optimizer = self._optimizer(self.policy.size)
         self.state = "running"
@@ -328,7 +323,7 @@ class Run:
         out = np.empty(len(results))
         for i, r in enumerate(results):
             if self.spec.reward == "topology":
-                states = _series(r, "topology")
+                states = convert.series_array(r, "topology")
                 value = self.topology_reward(states[-1]) if len(states) else float("nan")
             else:
                 value = r.total_reward

@@ -124,3 +124,44 @@ def publisher(session, key: str, msg_type, *, block: bool = True):
 
 
 __all__ = ["ServiceError"]
+
+
+@pytest.fixture
+def system(router, tmp_path):
+    """start(service, instance, *args) -> process; every process stopped after the test."""
+    session, endpoint = router
+    procs: list = []
+
+    def start(service: str, instance: str, *args: str, module: str | None = None):
+        argv = ("--connect", endpoint, "--instance", instance, "--log-level", "warning", *args)
+        if module is None:
+            p = spawn_service(service, *argv, cwd=tmp_path)
+        else:
+            env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO))  # the tests package is not installed
+            p = subprocess.Popen([sys.executable, "-m", module, *argv], cwd=tmp_path, env=env)
+        procs.append(p)
+        wait_alive(session, service, instance, timeout=120, proc=p)
+        return p
+
+    try:
+        yield start
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                try:
+                    stop_process(p, timeout=30)
+                except Exception:
+                    p.kill()
+                    p.wait()
+
+
+def retrying(fn, timeout=30.0):
+    """A fresh session may not reach a queryable at once (no reply): ask again until it answers."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return fn()
+        except ServiceError as exc:
+            if exc.code != "timeout" or time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)

@@ -21,7 +21,7 @@ from common.messages import learner_pb2, sim_pb2
 from common.queries import call
 from common.service import ServiceError
 from services.learner.run import Run, RunSpec
-from tests.integration.conftest import REPO, spawn_service, stop_process, wait_alive, wait_until
+from tests.integration.conftest import retrying, wait_until
 
 # PCA space: its fit takes milliseconds, so the time goes to the rollouts (about 0.2 s each without cloth).
 SPEC = RunSpec(space="pca", budget=100, population=50, elites=5, workers=2, latent_dim=2)
@@ -32,48 +32,6 @@ def _request(spec: RunSpec, **kw) -> learner_pb2.PolicyTrainRequest:
                                           seed=spec.seed, workers=spec.workers, population=spec.population,
                                           elites=spec.elites, latent_dim=spec.latent_dim,
                                           demo_postures_deg=list(spec.demo_postures_deg), **kw)
-
-
-@pytest.fixture
-def system(router, tmp_path):
-    """start(service, instance, *args) -> process; every process stopped after the test."""
-    session, endpoint = router
-    procs: list = []
-
-    def start(service: str, instance: str, *args: str, module: str | None = None):
-        argv = ("--connect", endpoint, "--instance", instance, "--log-level", "warning", *args)
-        if module is None:
-            p = spawn_service(service, *argv, cwd=tmp_path)
-        else:
-            env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO))  # the tests package is not installed
-            p = subprocess.Popen([sys.executable, "-m", module, *argv], cwd=tmp_path, env=env)
-        procs.append(p)
-        wait_alive(session, service, instance, timeout=120, proc=p)
-        return p
-
-    try:
-        yield start
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                try:
-                    stop_process(p, timeout=30)
-                except Exception:
-                    p.kill()
-                    p.wait()
-
-
-def _retrying(fn, timeout=30.0):
-    """A fresh session may not reach a queryable at once (no reply): ask again until it answers."""
-    import time
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            return fn()
-        except ServiceError as exc:
-            if exc.code != "timeout" or time.monotonic() > deadline:
-                raise
-            time.sleep(0.2)
 
 
 def test_a_run_streams_progress_and_the_policy_and_refuses_bad_requests(router, system, tmp_path):
@@ -97,7 +55,7 @@ def test_a_run_streams_progress_and_the_policy_and_refuses_bad_requests(router, 
         (_request(dataclasses.replace(SPEC, space="vae")), "validation", "space: unknown"),
     ]:
         with pytest.raises(ServiceError) as info:
-            _retrying(lambda: call(bus, train, req, learner_pb2.PolicyTrainReply, timeout_s=60))
+            retrying(lambda: call(bus, train, req, learner_pb2.PolicyTrainReply, timeout_s=60))
         assert info.value.code == code and text in str(info.value)
     st = call(bus, status, learner_pb2.LearnerStatusRequest(), learner_pb2.LearnerStatus, timeout_s=10)[0]
     assert st.state == "idle"
@@ -181,12 +139,12 @@ def test_a_killed_learner_resumes_its_run_to_the_same_result(router, system, tmp
     bus.subscribe(keys.stream("learner", "learner-0", keys.Topic.PROGRESS),
                   lambda s: progress.append(messages.decode(s.payload, s.encoding, learner_pb2.LearningProgress)))
     train = keys.queryable("learner", "learner-0", keys.Topic.TRAIN)
-    _retrying(lambda: call(bus, train, _request(spec, run="r", resume=True), learner_pb2.PolicyTrainReply, timeout_s=120))
+    retrying(lambda: call(bus, train, _request(spec, run="r", resume=True), learner_pb2.PolicyTrainReply, timeout_s=120))
     wait_until(lambda: progress, 120, "the first iteration")
     os.kill(learner.pid, signal.SIGKILL)
     learner.wait()
     system("learner", "learner-0", "--checkpoint-dir", ckpt)
-    reply = _retrying(lambda: call(bus, train, _request(spec, run="r", resume=True, wait=True), learner_pb2.PolicyTrainReply,
+    reply = retrying(lambda: call(bus, train, _request(spec, run="r", resume=True, wait=True), learner_pb2.PolicyTrainReply,
                                    timeout_s=240))[0]
     assert reply.resumed and 1 <= reply.iteration <= 2 and reply.iterations == 3
     st = call(bus, keys.queryable("learner", "learner-0", keys.Topic.STATUS), learner_pb2.LearnerStatusRequest(),
@@ -208,7 +166,7 @@ def test_nan_rewards_and_no_worker_get_error_replies_and_the_learner_keeps_servi
     train = keys.queryable("learner", "learner-0", keys.Topic.TRAIN)
     small = dataclasses.replace(SPEC, workers=1, population=10, budget=20, demo_postures_deg=(70.0,))
     with pytest.raises(ServiceError) as info:
-        _retrying(lambda: call(bus, train, _request(small, run="none"), learner_pb2.PolicyTrainReply, timeout_s=60))
+        retrying(lambda: call(bus, train, _request(small, run="none"), learner_pb2.PolicyTrainReply, timeout_s=60))
     assert info.value.code == "unavailable" and "simulator worker" in str(info.value)
 
     system("simulator", "bad-0", module="tests.nan_worker")
