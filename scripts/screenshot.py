@@ -45,6 +45,9 @@ class ScreenshotArgs:
     """Longest wait for the scene, seconds."""
     settle_s: float = 60.0
     """Longest wait for the screen to stop changing, seconds (then the shot is taken anyway)."""
+    wait_scene_s: float | None = None
+    """Wait this long for the scene test instead, then go on (a scene of few colours, like the walking robot's
+    boxes, never passes the dressing scene's thresholds); default: fail after --timeout-s."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -60,10 +63,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     with view, browser.open_viewer(view.url, viewport=args.viewport) as viewer:
         try:
-            first_s, img = browser.wait_for_scene(viewer, SCENE_REGION, args.timeout_s)
+            first_s, img = browser.wait_for_scene(viewer, SCENE_REGION, args.wait_scene_s or args.timeout_s)
         except TimeoutError as exc:
-            print(f"screenshot: {exc}", file=sys.stderr)
-            return 1
+            if args.wait_scene_s is None:
+                print(f"screenshot: {exc}", file=sys.stderr)
+                return 1
+            first_s = viewer.since()
         browser.pause(viewer)
         try:
             settled_s, img = browser.wait_settled(viewer, args.settle_s)

@@ -18,13 +18,13 @@ from google.protobuf import descriptor_pb2
 from google.protobuf.message import DecodeError as _PbDecodeError
 from google.protobuf.message import Message
 
-from common.messages import core_pb2, estimator_pb2, learner_pb2, perception_pb2, sim_pb2
+from common.messages import core_pb2, estimator_pb2, gait_pb2, learner_pb2, perception_pb2, sim_pb2
 
 PROTOBUF_ENCODING = "application/protobuf"
 _PREFIX = PROTOBUF_ENCODING + ";"
 
 # The modules whose messages make up the registry: Valet's own and every Foxglove schema.
-_VALET_MODULES = (core_pb2, sim_pb2, perception_pb2, estimator_pb2, learner_pb2)
+_VALET_MODULES = (core_pb2, sim_pb2, perception_pb2, estimator_pb2, learner_pb2, gait_pb2)
 
 
 class DecodeError(ValueError):
@@ -51,7 +51,8 @@ REGISTRY: dict[str, type[Message]] = _collect()
 """Full message name (``foxglove.RawImage``, ``valet.Status``) -> generated class."""
 
 
-WALL_CLOCK_SCHEMAS = frozenset({"valet.Status", "valet.LoggerState", "valet.LearningProgress", "valet.LearnedPolicy"})
+WALL_CLOCK_SCHEMAS = frozenset({"valet.Status", "valet.LoggerState", "valet.LearningProgress", "valet.LearnedPolicy",
+                                "valet.GaitPlan", "valet.WalkReport"})
 """Schemas whose stamp is the wall clock; every other stamp is simulation time (ARCHITECTURE.md, "Time").
 A viewer puts these on ``log_time`` only, never on ``sim_time``."""
 

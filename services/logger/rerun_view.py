@@ -42,7 +42,7 @@ import numpy as np
 import rerun as rr
 from google.protobuf.message import Message
 
-from common import keys
+from common import biped, keys
 from common.messages import WALL_CLOCK_SCHEMAS, convert
 from services.logger import blueprint, rerun_scene
 
@@ -74,6 +74,10 @@ _POINT_RADIUS = rr.Radius.ui_points(5.0)
 """the latent space has no unit: its path is drawn in screen points, whatever its scale"""
 
 log = logging.getLogger("valet.rerun")
+
+
+_POINT_RGB = {"zmp": [0, 220, 120], "com": [255, 120, 0]}
+"""colour of a PointStamped by its topic's last segment (the measured ZMP, the CoM); others are white"""
 
 
 class _Trail:
@@ -460,6 +464,75 @@ class RerunStreamer:
         del curve[max(0, msg.iteration - 1):]
         curve.append(float(msg.best_so_far))
         self._put(f"{base}/curve", rr.BarChart(np.asarray(curve, np.float64)), "barchart", static=True)
+
+    def _log_valet_PointStamped(self, entity: str, inst: str, msg) -> None:
+        """The point (the walking world's CoM, its measured ZMP) as ``<entity>/point`` in its frame, and its
+        coordinates as plots ``<entity>/x``, ``/y``, ``/z`` (series ``measured``, beside a plan's); an undefined point (``valid`` false: no foot on the ground) is
+        not drawn and leaves a gap in the plots."""
+        if not msg.valid:
+            return
+        path = f"{entity}/point"
+        if msg.frame_id:
+            self._frame(path, self._named(inst, msg.frame_id))
+        self._put(path, rr.Points3D([[msg.x, msg.y, msg.z]], radii=0.008, colors=_POINT_RGB.get(entity.rpartition("/")[2],
+                                                                                                 [255, 255, 255])), "points")
+        self._scalars(entity, {"x/measured": msg.x, "y/measured": msg.y, "z/measured": msg.z})
+
+    def _log_valet_WalkReport(self, entity: str, inst: str, msg) -> None:
+        """The walk's figures as plots under ``<entity>`` (on ``log_time``: a report is stamped with the wall clock)
+        and its plan once more under ``<gait>/planned``, now in the frame of the worker that walked it."""
+        self._scalars(entity, {"speed/measured": msg.speed, "speed/planned": msg.speed_planned,
+                               "landing_error": msg.landing_error, "yaw_drift_deg": msg.yaw_drift_deg,
+                               "cop_in_support": msg.cop_in_support, "zmp_rms": msg.zmp_rms})
+        if msg.plan.samples and msg.worker:
+            base = f"{entity.rpartition('/')[0]}/{keys.Topic.PLANNED}"
+            self._log_valet_GaitPlan(base, inst, msg.plan, frame=f"{msg.worker}/{msg.plan.frame_id or 'world'}",
+                                     series=False)
+
+    def _log_valet_GaitPlan(self, entity: str, inst: str, msg, frame: str | None = None, series: bool = True) -> None:
+        """A plan in its frame (``frame_id``: the walking world's, once a worker published it; ``frame`` overrides),
+        static (the latest plan replaces the last): ``footsteps`` (the soles' rectangles), ``com`` (the CoM's path) and ``zmp_ref`` (the reference ZMP's path on the ground);
+        and on the ``sim_time`` timeline (the plan's own time from 0, as the walk's episode) ``zmp/x`` and
+        ``zmp/y`` (the reference and the planned CoM's ZMP) and ``com/x``, ``com/y``, ``com/z`` (planned), to plot
+        beside a worker's measured ``zmp/x``, ``com/x``, ... (``services.gait.view``)."""
+        n = int(msg.samples)
+        if n < 1 or len(msg.com) != 3 * n or len(msg.zmp_ref) != 2 * n or len(msg.zmp) != 2 * n or len(msg.t) != n \
+                or len(msg.footsteps) % 3:
+            self._skip_malformed(entity, msg, f"arrays do not match its {n} samples")
+            return
+        if frame is None and msg.frame_id:
+            owners = self._frame_owners.get(msg.frame_id, set())
+            # the walking world's frame is its worker's; before the worker published it, it is not known yet
+            # (a frame of the planner's own would be a second root, and the view would show neither)
+            frame = f"{next(iter(owners))}/{msg.frame_id}" if len(owners) == 1 else None
+        if frame is not None:
+            for leaf in ("footsteps", "com", "zmp_ref"):
+                path = f"{entity}/{leaf}"
+                self._framed.add(path)
+                self.rec.log(path, rr.CoordinateFrame(frame), static=True)
+        steps = np.asarray(msg.footsteps, np.float64).reshape(-1, 3)
+        half = np.array(biped.FOOT_SIZE) * [1.0, 1.0, 0.2]
+        self._put(f"{entity}/footsteps", rr.Boxes3D(
+            centers=np.c_[steps[:, :2], np.full(len(steps), half[2])], half_sizes=np.tile(half, (len(steps), 1)),
+            rotation_axis_angles=[rr.RotationAxisAngle(axis=[0, 0, 1], radians=float(y)) for y in steps[:, 2]],
+            colors=[80, 160, 255], labels=[str(i) for i in range(len(steps))], show_labels=False), "boxes3d", static=True)
+        com = np.asarray(msg.com, np.float64).reshape(n, 3)
+        ref = np.asarray(msg.zmp_ref, np.float64).reshape(n, 2)
+        zmp = np.asarray(msg.zmp, np.float64).reshape(n, 2)
+        self._put(f"{entity}/com", rr.LineStrips3D([com], colors=[255, 120, 0], radii=0.002), "strips3d", static=True)
+        self._put(f"{entity}/zmp_ref", rr.LineStrips3D([np.c_[ref, np.full(n, 0.001)]], colors=_POINT_RGB["zmp"],
+                                                         radii=0.0015), "strips3d", static=True)
+        if not series:
+            return
+        # integer nanoseconds: Rerun truncates float seconds (2.05 s became 2.049999999 s)
+        t = rr.TimeColumn("sim_time", duration=np.rint(np.asarray(msg.t, np.float64) * 1e9).astype("timedelta64[ns]"))
+        for path, names, values in [(f"{entity}/zmp/{a}", ["reference", "planned CoM's"], np.c_[ref[:, i], zmp[:, i]])
+                                    for i, a in enumerate("xy")] + [(f"{entity}/com/{a}", ["planned"], com[:, i:i + 1])
+                                                                    for i, a in enumerate("xyz")]:
+            self.rec.log(path, rr.SeriesLines(names=names), static=True)
+            self.rec.send_columns(path, indexes=[t], columns=rr.Scalars.columns(
+                scalars=values.ravel()).partition([len(names)] * n))
+            self.index.add(path, "scalars")
 
     def _latent_trail(self, base: str, x: np.ndarray, stamp_ns: int) -> None:
         """The path and, at its end, the point: one entity and one log call for each of 3-D and 2-D (their colour

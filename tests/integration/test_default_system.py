@@ -132,7 +132,7 @@ def test_default_system_learns_a_policy_and_records_its_dressing_episode(tmp_pat
     assert not any("sim_time" in rec.times[e] for e in rec.times if e.startswith("/learner-0/progress"))  # wall clock
     assert rrd_tools.unresolved(rec) == [] and set(rec.timeline) == {"sim_time"}
     assert {f"{player}: scene", "kinect RGB", "kinect depth", "topology: collar_head", "service status",
-            "perception-0 mask", "sim-0 RGB and track box", "perception-0: T-shirt cloud", "ESF (640 bins)",
+            "perception-0 mask", f"{player} RGB and track box", "perception-0: T-shirt cloud", "ESF (640 bins)",
             "estimator-0: cloth state", "learner-0: learning", "cem-bgplvm-via_points-p75-s0: best reward by iteration"
             } <= set(rec.names)
     assert not any(e.startswith("/synth") for e in rec.rows)  # test traffic stays out of the main job

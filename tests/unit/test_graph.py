@@ -48,7 +48,7 @@ def test_the_cli_runs_what_the_graph_registers(capsys):
         cli.main(["synth", "--help"])
     assert e.value.code == 0 and "rate-hz" in capsys.readouterr().out
     assert cli.main(["no-such-service"]) == 2
-    assert "services: estimator, learner, logger, perception, simulator, synth" in capsys.readouterr().err
+    assert "services: estimator, gait, learner, logger, perception, simulator, synth" in capsys.readouterr().err
 
 
 def test_common_knows_no_service():

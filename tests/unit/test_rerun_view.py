@@ -248,3 +248,42 @@ def test_a_frame_of_no_instance_or_of_several_stays_the_publishers_own(tmp_path)
     assert view._named("perception-0", "nowhere") == "perception-0/nowhere"
     assert view._named("sim-1", "kinect_optical") == "sim-1/kinect_optical"
     view.close()
+
+
+def test_a_walk_shows_its_plan_beside_the_measured_zmp_and_com(tmp_path):
+    from common.messages import gait_pb2
+    from services.gait.planner import plan_walk
+    from services.gait.service import plan_message
+
+    plan = plan_walk(steps=3, step_length=0.05, step_width=0.074, period=0.5, com_height=0.21, double_support=0.2,
+                     swing_height=0.03, dt=0.01, method="preview", with_joints=False)
+    view = RerunStreamer(rrd_path=str(tmp_path / "w.rrd"), sections=("gait", "simulator"))
+    view.log(keys.stream("gait", "gait-0", keys.Topic.PLANNED), plan_message(plan, joints=False), log_time_ns=WALL_NS)
+    bad = gait_pb2.GaitPlan(samples=5, t=[0.0])  # arrays that do not match their sample count: skipped, counted
+    view.log(keys.stream("gait", "gait-0", keys.Topic.PLANNED), bad, log_time_ns=WALL_NS)
+    walker = lambda topic: keys.stream("simulator", "walker-0", topic)  # noqa: E731
+    for i, t in enumerate(plan.t[:20]):
+        stamp = int(round(t * 1e9))
+        x, y = plan.zmp[i]
+        view.log(walker(keys.Topic.ZMP), sim_pb2.PointStamped(stamp_ns=stamp, frame_id="world", x=x, y=y, valid=i != 5),
+                 log_time_ns=WALL_NS + stamp)
+        cx, cy, cz = plan.com[i]
+        view.log(walker(keys.Topic.COM), sim_pb2.PointStamped(stamp_ns=stamp, frame_id="world", x=cx, y=cy, z=cz, valid=True),
+                 log_time_ns=WALL_NS + stamp)
+    # the report names the worker that walked: its plan is drawn again, in that worker's world frame
+    report = gait_pb2.WalkReport(stamp_ns=WALL_NS, worker="walker-0", speed=0.1, speed_planned=0.1,
+                                 plan=plan_message(plan, joints=False))
+    view.log(keys.stream("gait", "gait-0", keys.Topic.WALKED), report, log_time_ns=WALL_NS + 10**9)
+    view.close()
+    assert view.skipped == 1
+    rec = rrd_tools.read(tmp_path / "w.rrd", values=("Boxes3D:half_sizes", "CoordinateFrame:frame"))
+    assert rec.values["/gait-0/planned/footsteps"]["CoordinateFrame:frame"] == [["walker-0/world"]]
+    assert "/gait-0/walked/speed" in rec.rows
+    assert len(rec.values["/gait-0/planned/footsteps"]["Boxes3D:half_sizes"][0]) == len(plan.footsteps)
+    # the plot once (the report's plan adds no second series)
+    assert sorted(rec.times["/gait-0/planned/zmp/x"]["sim_time"]) == [np.timedelta64(int(round(t * 1e9)), "ns") for t in plan.t]
+    assert rec.rows["/walker-0/zmp/point"] == 19 + 1  # the undefined point is not drawn (+ its frame)
+    assert "/walker-0/zmp/x" in rec.rows and "/walker-0/com/z" in rec.rows
+    assert {"gait-0: walk", "ZMP x, m (plan and measured)", "CoM z, m (plan and measured)"} <= set(rec.names)
+    assert ("/", "/walker-0/zmp/x") in rec.queries and ("/", "/gait-0/planned/zmp/x") in rec.queries
+    assert rrd_tools.unresolved(rec) == []
