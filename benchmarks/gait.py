@@ -4,6 +4,8 @@ in the same process.
     python benchmarks/gait.py              # 30 rounds
     python benchmarks/gait.py --rounds 60
     python benchmarks/gait.py --stages     # also: per-stage timings and the numpy/scipy alternatives behind them
+    python benchmarks/gait.py --physics    # also: the walking world running a planned 20-step walk against raw
+                                           # mujoco.mj_step on its model with the same controls
 
 Walk: 0.05 m steps, 0.074 m width, 0.5 s period, 20 % double support, CoM height 0.21 m, 5 ms dt, 12 supports.
 Each round times every case once, in an order rotated per round; the table gives medians and [min, max] ranges
@@ -215,6 +217,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=30, help="rounds of every timed case")
     ap.add_argument("--stages", action="store_true", help="also time each stage and the alternatives behind them")
+    ap.add_argument("--physics", action="store_true", help="also time the walking world on a planned walk against raw "
+                                                          "mj_step (--physics-rounds rounds)")
+    ap.add_argument("--physics-rounds", type=int, default=6)
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     traj = planner.plan_walk(**WALK, with_joints=False)
@@ -280,6 +285,55 @@ def main() -> None:
         print(f"{g:42s} {m:55s} {'PASS' if ok else 'FAIL'}")
     if args.stages:
         print_stages()
+    if args.physics:
+        print_physics(args.physics_rounds)
+
+
+def print_physics(rounds: int) -> None:
+    """The walking world (run_rollout of a planned 20-step walk: the stabiliser, sensors, observations) against a raw
+    mujoco.mj_step loop on the world's own model from the same start state with the plan's rows as controls, in
+    rounds that alternate their order; medians of the rounds with their ranges."""
+    import copy
+
+    import mujoco
+
+    from services.simulator import world as worlds
+    from services.simulator.rollout import run_rollout
+
+    plan = planner.plan_walk(**{**WALK, "steps": 20})
+    w = worlds.make_world("walking")
+    p = w.params
+    start = w.reset(0)
+    rows = np.asarray(plan.joints)
+    n_phys = rows.shape[0] * p.substeps
+
+    def raw() -> None:
+        d = copy.copy(start.data)
+        for row in rows:
+            d.ctrl[:] = row
+            mujoco.mj_step(w.model, d, nstep=p.substeps)
+
+    def world() -> None:
+        run_rollout(w, p, 0, rows)
+
+    t_raw, t_world = [], []
+    for r in range(rounds):
+        for name in (("raw", "world") if r % 2 == 0 else ("world", "raw")):
+            (t_raw if name == "raw" else t_world).append(timed(raw if name == "raw" else world) / 1e3)
+    sim_s = rows.shape[0] * p.control_dt_s
+    ratio = [b / a for a, b in zip(t_raw, t_world)]
+
+    def med(v: list[float]) -> str:
+        return f"{np.median(v):.2f} s [{min(v):.2f}, {max(v):.2f}]"
+
+    print(f"\nwalking world: a 20-step walk, {rows.shape[0]} control steps x {p.substeps} physics steps of "
+          f"{p.timestep_s * 1e3:g} ms = {sim_s:.1f} s simulated; {rounds} rounds in alternating order")
+    print(f"{'case':40s} {'time':24s} {'physics steps/s':>16s} {'real-time factor':>17s}")
+    for name, v in (("raw mujoco.mj_step loop", t_raw), ("run_rollout (the walking world)", t_world)):
+        m = float(np.median(v))
+        print(f"{name:40s} {med(v):24s} {n_phys / m:16,.0f} {sim_s / m:16.1f}x")
+    print(f"the world against raw: x{np.median(ratio):.2f} [{min(ratio):.2f}, {max(ratio):.2f}] (the stabiliser, the "
+          f"sensors and the observations each control step)")
 
 
 if __name__ == "__main__":

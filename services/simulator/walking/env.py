@@ -43,6 +43,7 @@ import dataclasses
 import functools
 import math
 from collections.abc import Iterable, Mapping
+from types import MappingProxyType
 
 import mujoco
 import numpy as np
@@ -64,6 +65,8 @@ SUPPORT_LEFT, SUPPORT_RIGHT, SUPPORT_BOTH, SUPPORT_NONE = 0, 1, 2, 3
 """values of the "support" observation"""
 _COP_MIN_FORCE_N = 1e-6
 """below this total sole force the centre of pressure is undefined (NaN), newtons"""
+_TAIL = np.zeros(17)
+"""placeholder of the observation buffer's tail (_Layout: the values computed from the data)"""
 
 
 @dataclasses.dataclass
@@ -101,6 +104,40 @@ class _Setup:
     weights: RewardWeights
     cos_fall_tilt: float
     initial: mujoco.MjData
+    substeps: int = 1
+    max_steps: int = 0
+    dt_ns: int = 0
+    ankle_pitch_list: tuple = ()
+    ankle_roll_list: tuple = ()
+    terms: tuple = ()
+    """(name, weight, "_reward_<name>") of each reward term, in the weights' field order"""
+    layout: "_Layout | None" = None
+
+
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    """Where everything sits in a State's one observation buffer (precomputed: the step's hot path).
+
+    The buffer is [qpos | qvel | qacc | ctrl | sensordata | tail] copied from the data in one
+    np.concatenate, then the tail (values computed from the data) filled in; the buffer is made
+    read-only and each observation is a view of it (so every State owns its own read-only values).
+    qpos, qvel and qacc sit first so one isfinite covers the divergence check's fields."""
+
+    size: int
+    n_finite: int
+    """qpos + qvel + qacc: the leading values the divergence check needs finite"""
+    touch: slice | np.ndarray
+    quat: slice | np.ndarray
+    scalars: slice
+    """tail: base_yaw, tilt (roll, pitch), cop_valid, support"""
+    cop: slice
+    contact_cop: slice
+    sole: slice
+    """tail: left then right sole, (x, y, z, yaw) each"""
+    base_z: int
+    obs: tuple
+    """(name, index into the buffer), State.obs order; a slice gives a view"""
+    all_views: bool
 
 
 def _index(ids: list[int]) -> slice | np.ndarray:
@@ -116,6 +153,7 @@ class WalkingWorld:
     name = "walking"
 
     def __init__(self, params: WalkingParams | None = None) -> None:
+        self._views: _Views | None = None
         self._setup = self._build(params or WalkingParams())
         self._sensors: streams.Sensors | None = None
 
@@ -169,7 +207,15 @@ class WalkingWorld:
             weights=params.reward_weights,
             cos_fall_tilt=math.cos(math.radians(params.fall_tilt_deg)),
             initial=None,  # type: ignore[arg-type]
+            substeps=params.substeps,
+            max_steps=params.max_steps,
+            dt_ns=int(round(params.control_dt_s * 1e9)),
+            ankle_pitch_list=tuple(ankle[s][0] for s in c.SIDES),
+            ankle_roll_list=tuple(ankle[s][1] for s in c.SIDES),
+            terms=tuple((f.name, getattr(params.reward_weights, f.name), f"_reward_{f.name}")
+                        for f in dataclasses.fields(params.reward_weights)),
         )
+        setup.layout = _layout(setup)
         if not (m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and (m.geom_condim == 3).all()):
             raise AssertionError("contact_cop assumes pyramidal cones of condim 3 (4 rows a contact)")
         setup.initial = self._initial_data(setup)
@@ -239,28 +285,38 @@ class WalkingWorld:
         act = np.asarray(action, dtype=np.float64)
         if act.shape != (biped.N_JOINTS,):
             raise ValueError(f"action must have shape ({biped.N_JOINTS},), got {act.shape}")
-        if not np.isfinite(act).all():
+        if not np.logical_and.reduce(np.isfinite(act)):
             raise ValueError(f"action holds non-finite values at {np.flatnonzero(~np.isfinite(act)).tolist()}")
         d = state.data if donate else copy.copy(state.data)
+        v = self._views_of(d)
         obs = state.obs
-        # The stabiliser reads the sensors at the start of the period (the state's data).
-        target = _stabilised(setup, act, obs["foot_forces"], obs["tilt"], obs["gyro"])
-        d.ctrl[:] = target
+        # The stabiliser reads the sensors at the start of the period (the state's data); the stance
+        # feet are those the state's "support" holds (the same per-foot sums _stabilised takes).
+        _stabilise_into(setup, act, obs["support"][0], obs["tilt"], obs["gyro"], v.ctrl)
         step = state.step + 1
         lo, hi = setup.push_steps
         if lo < hi:
             d.xfrc_applied[setup.base, :3] = setup.push if lo <= state.step < hi else 0.0
-        before = mw.warning_counts(d)
+        before = v.warnings.tolist()
         # The data holds a full mj_forward of this instant and only ctrl/xfrc changed since, so the
         # first physics step needs only its acceleration stage and integration (mj_step2).
         mujoco.mj_step2(m, d)
-        if p.substeps > 1:
-            mujoco.mj_step(m, d, nstep=p.substeps - 1)
-        mujoco.mj_forward(m, d)  # observations of the instant the period ends at
-        cause = mw.divergence(d, before)
-        if cause:
-            raise PhysicsDiverged(cause, step=step, sim_time_ns=_ns(step, p))
-        return self._make_state(d, step=step, info=dict(state.info))
+        if setup.substeps > 1:
+            mujoco.mj_step(m, d, nstep=setup.substeps - 1)
+        # Observations of the instant the period ends at. The full mj_forward is needed: after
+        # mj_step the kinematics, sensors and contact forces are those of the last substep's start,
+        # and the touch sensors and contact_cop need the constraint forces of this instant (its
+        # constraint solve also leaves the warm start the next period's mj_step2 begins from).
+        mujoco.mj_forward(m, d)
+        buf = np.concatenate(v.parts)
+        lay = setup.layout
+        # mw.divergence's checks in two calls (warnings unchanged, qpos/qvel/qacc finite: the buffer's
+        # head); when either fails mw.divergence itself names the cause.
+        if v.warnings.tolist() != before or not np.logical_and.reduce(np.isfinite(buf[:lay.n_finite])):
+            cause = mw.divergence(d, np.array(before, dtype=v.warnings.dtype))
+            if cause:
+                raise PhysicsDiverged(cause, step=step, sim_time_ns=_ns(step, p))
+        return self._finish_state(d, v, buf, setup, step=step, info=dict(state.info), first=False)
 
     @classmethod
     def spec(cls, params: WalkingParams | None = None) -> WorldSpec:
@@ -291,67 +347,75 @@ class WalkingWorld:
         return streams.messages(frame)
 
     # ------------------------------------------------------------------ state and rewards
+    def _views_of(self, d: mujoco.MjData) -> "_Views":
+        """The field views of `d` (each MjData field read builds a view: built once per MjData)."""
+        cached = self._views
+        if cached is not None and cached.data is d:
+            return cached
+        self._views = v = _Views(d)
+        return v
+
     def _make_state(self, d: mujoco.MjData, *, step: int, info: dict, first: bool = False,
                     setup: _Setup | None = None) -> State:
         """The State of data `d` (after mj_forward); `setup` defaults to the world's (reset builds a new one)."""
         setup = setup or self._setup
+        v = self._views_of(d)
+        return self._finish_state(d, v, np.concatenate(v.parts), setup, step=step, info=info, first=first)
+
+    def _finish_state(self, d: mujoco.MjData, v: "_Views", buf: np.ndarray, setup: _Setup, *, step: int,
+                      info: dict, first: bool) -> State:
+        """The State of data `d` whose buffer `buf` holds the copied head (np.concatenate(v.parts))."""
         p = setup.params
-        sd = d.sensordata  # each MjData field read builds a view: read each once
-        qpos = d.qpos
-        site_xpos = d.site_xpos
-        r = setup.root_qadr
-        base_pos = qpos[r:r + 3].copy()
+        lay = setup.layout
         # The IMU's framequat (its site is the BODY frame, so this is also the base's orientation).
-        w, x, y, z = sd[setup.quat].tolist()
+        w, x, y, z = buf[lay.quat].tolist()
         # Rotation's third row: the world's vertical in the BODY frame (tilt is yaw-free).
         r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-        forces = sd[setup.touch].copy()
+        forces = buf[lay.touch]
         total = float(forces.sum())
         valid = total > _COP_MIN_FORCE_N
-        cop = forces @ site_xpos[setup.corner_sites, :2] / total if valid else np.full(2, np.nan)
-        obs = {
-            "joint_pos": qpos[setup.qadr].copy(),
-            "joint_vel": d.qvel[setup.dadr].copy(),
-            "ctrl": d.ctrl.copy(),
-            "base_pos": base_pos,
-            "base_quat": np.array([w, x, y, z]),
-            "base_yaw": np.array([math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))]),
-            "tilt": np.array([math.atan2(r21, r22), math.atan2(-r20, r22)]),
-            "com": sd[setup.com].copy(),
-            "com_vel": sd[setup.com_vel].copy(),
-            "cop": cop,
-            "contact_cop": _contact_cop(d),
-            "cop_valid": np.array([1.0 if valid else 0.0]),
-            "foot_forces": forces,
-        }
-        sole = np.empty((2, 4))
+        site_xpos = v.site_xpos
+        buf[lay.cop] = forces @ site_xpos[setup.corner_sites, :2] / total if valid else np.nan
+        buf[lay.contact_cop] = _contact_cop(d)
+        sole = buf[lay.sole].reshape(2, 4)
         sole[:, :3] = site_xpos[setup.sole_sites]
-        mat = d.site_xmat[setup.sole_sites]
+        mat = v.site_xmat[setup.sole_sites]
         sole[:, 3] = np.arctan2(mat[:, 3], mat[:, 0])
-        obs["left_sole"], obs["right_sole"] = sole
-        left_f, right_f = forces[:4].sum() > p.stance_force_n, forces[4:].sum() > p.stance_force_n
+        # forces.reshape(2, 4).sum(axis=1) reduces each foot's 4 contiguous values like forces[:4].sum()
+        left_f, right_f = (forces.reshape(2, 4).sum(axis=1) > p.stance_force_n).tolist()
         support = (SUPPORT_BOTH if right_f else SUPPORT_LEFT) if left_f else (SUPPORT_RIGHT if right_f else SUPPORT_NONE)
-        obs["support"] = np.array([float(support)])
-        obs["gyro"] = sd[setup.gyro].copy()
-        for v in obs.values():
-            v.setflags(write=False)
-        fell = bool(base_pos[2] < p.fall_height_m or r22 < setup.cos_fall_tilt)
+        buf[lay.scalars] = (math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)), math.atan2(r21, r22),
+                            math.atan2(-r20, r22), 1.0 if valid else 0.0, float(support))
+        buf.setflags(write=False)  # its views (the observations) are read-only with it
+        obs = {name: buf[i] for name, i in lay.obs}
+        if not lay.all_views:
+            for a in obs.values():
+                a.setflags(write=False)
+        fell = bool(buf[lay.base_z] < p.fall_height_m or r22 < setup.cos_fall_tilt)
         info["fell"] = fell
         info["task_success"] = not fell
         if first:
             info["warnings"] = mw.warnings_dict(d)
             reward, terms = 0.0, mw.zero_rewards(setup.weights)
         else:  # the warnings stay as reset left them: any that grows raises PhysicsDiverged in step
-            reward, terms = mw.weighted_rewards(self, setup.weights, _RewardContext(obs=obs, fell=fell, upright=r22))
+            # mw.weighted_rewards with the fields read once (same terms, same order, same sum)
+            ctx = _RewardContext(obs=obs, fell=fell, upright=r22)
+            terms = {}
+            reward = 0.0
+            for name, weight, method in setup.terms:
+                value = float(getattr(self, method)(ctx))
+                terms[name] = value
+                reward += weight * value
+        # the dicts are this call's own: wrapping them is the read-only copy mw.frozen makes
         return State(
             data=d,
-            sim_time_ns=_ns(step, p),
+            sim_time_ns=int(step) * setup.dt_ns,
             step=step,
-            obs=_frozen(obs),
+            obs=MappingProxyType(obs),
             reward=float(reward),
-            rewards=_frozen(terms),
-            done=fell or step >= p.max_steps,
-            info=_frozen(info),
+            rewards=MappingProxyType(terms),
+            done=fell or step >= setup.max_steps,
+            info=MappingProxyType(info),
         )
 
     def _reward_alive(self, ctx: "_RewardContext") -> float:
@@ -374,6 +438,69 @@ class _RewardContext:
     obs: Mapping[str, np.ndarray]
     fell: bool
     upright: float
+
+
+class _Views:
+    """The MjData field views a step reads (valid as long as the MjData: its arrays never move)."""
+
+    __slots__ = ("data", "ctrl", "site_xpos", "site_xmat", "warnings", "parts")
+
+    def __init__(self, d: mujoco.MjData) -> None:
+        self.data = d
+        self.ctrl = d.ctrl
+        self.site_xpos = d.site_xpos
+        self.site_xmat = d.site_xmat
+        self.warnings = d.warning.number
+        self.parts = (d.qpos, d.qvel, d.qacc, self.ctrl, d.sensordata, _TAIL)
+
+
+def _shift(i: slice | np.ndarray, off: int) -> slice | np.ndarray:
+    return slice(i.start + off, i.stop + off) if isinstance(i, slice) else np.asarray(i) + off
+
+
+def _layout(setup: _Setup) -> _Layout:
+    m = setup.model
+    oq, ov = 0, m.nq
+    oa = ov + m.nv
+    oc = oa + m.nv
+    os_ = oc + m.nu
+    ot = os_ + m.nsensordata
+    r = setup.root_qadr
+    scalars, cop, ccop, sole = slice(ot, ot + 5), slice(ot + 5, ot + 7), slice(ot + 7, ot + 9), slice(ot + 9, ot + 17)
+    obs = (
+        ("joint_pos", _shift(setup.qadr, oq)), ("joint_vel", _shift(setup.dadr, ov)), ("ctrl", slice(oc, oc + m.nu)),
+        ("base_pos", slice(oq + r, oq + r + 3)), ("base_quat", _shift(setup.quat, os_)), ("base_yaw", slice(ot, ot + 1)),
+        ("tilt", slice(ot + 1, ot + 3)), ("com", _shift(setup.com, os_)), ("com_vel", _shift(setup.com_vel, os_)),
+        ("cop", cop), ("contact_cop", ccop), ("cop_valid", slice(ot + 3, ot + 4)),
+        ("foot_forces", _shift(setup.touch, os_)), ("left_sole", slice(sole.start, sole.start + 4)),
+        ("right_sole", slice(sole.start + 4, sole.stop)), ("support", slice(ot + 4, ot + 5)),
+        ("gyro", _shift(setup.gyro, os_)),
+    )
+    return _Layout(size=ot + 17, n_finite=oc, touch=_shift(setup.touch, os_),
+                   quat=_shift(setup.quat, os_), scalars=scalars, cop=cop, contact_cop=ccop, sole=sole,
+                   base_z=oq + r + 2, obs=obs, all_views=all(isinstance(i, slice) for _, i in obs))
+
+
+def _stabilise_into(setup: _Setup, act: np.ndarray, support: float, tilt: np.ndarray, gyro: np.ndarray,
+                    out: np.ndarray) -> None:
+    """_stabilised written into `out` (d.ctrl), the stance feet read from a State's "support"."""
+    p = setup.params
+    left = support == SUPPORT_LEFT or support == SUPPORT_BOTH
+    right = support == SUPPORT_RIGHT or support == SUPPORT_BOTH
+    if not (left or right):
+        act.clip(setup.ctrl_low, setup.ctrl_high, out=out)
+        return
+    target = act.copy()
+    dp = p.ankle_tilt_gain * tilt[1] + p.ankle_gyro_gain * gyro[1]
+    dr = p.ankle_tilt_gain * tilt[0] + p.ankle_gyro_gain * gyro[0]
+    pitch, roll = setup.ankle_pitch_list, setup.ankle_roll_list
+    if left:
+        target[pitch[0]] += dp
+        target[roll[0]] += dr
+    if right:
+        target[pitch[1]] += dp
+        target[roll[1]] += dr
+    target.clip(setup.ctrl_low, setup.ctrl_high, out=out)
 
 
 def _stabilised(setup: _Setup, act: np.ndarray, forces: np.ndarray, tilt: np.ndarray, gyro: np.ndarray) -> np.ndarray:
