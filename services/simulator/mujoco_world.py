@@ -11,9 +11,10 @@ directory of whatever process runs the world; the counters in ``MjData.warning``
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import logging
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from types import MappingProxyType
 from typing import Any
 
@@ -64,6 +65,27 @@ def divergence(d: mujoco.MjData, before: np.ndarray) -> str:
         if not np.isfinite(getattr(d, field)).all():
             return f"non-finite {field}"
     return ""
+
+
+class InitialStates:
+    """Settled start states of a world, by a key of the params they depend on; the `size` most recently used are
+    kept (settling costs a world's reset far more than copying one). The cached MjData is never stepped: a reset
+    copies it."""
+
+    def __init__(self, size: int = 16) -> None:
+        self.size = size
+        self._states: collections.OrderedDict[tuple, mujoco.MjData] = collections.OrderedDict()
+
+    def get(self, key: tuple, build: Callable[[], mujoco.MjData]) -> mujoco.MjData:
+        """The state of `key`, built by `build()` (and kept) the first time it is asked for."""
+        d = self._states.get(key)
+        if d is not None:
+            self._states.move_to_end(key)
+            return d
+        d = self._states[key] = build()
+        while len(self._states) > self.size:
+            self._states.popitem(last=False)
+        return d
 
 
 def check_reward_terms(world_cls: type, weights_cls: type) -> None:

@@ -23,7 +23,6 @@ demonstration.
 
 from __future__ import annotations
 
-import collections
 import copy
 import dataclasses
 import functools
@@ -81,8 +80,7 @@ class _Setup:
     initial: mujoco.MjData
 
 
-_INITIAL_CACHE: "collections.OrderedDict[tuple, mujoco.MjData]" = collections.OrderedDict()
-_INITIAL_CACHE_SIZE = 16
+_INITIAL = mw.InitialStates(16)
 """settled start states kept (one per posture and cloth option)"""
 
 
@@ -175,10 +173,11 @@ class DressingWorld:
         """Data at the start of an episode: robot at its start pose, cloth settled (cached)."""
         p = setup.params
         key = (p.scene_config, p.settle_s, p.grasp_at_start, p.control_dt_s)
-        cached = _INITIAL_CACHE.get(key)
-        if cached is not None:
-            _INITIAL_CACHE.move_to_end(key)
-            return cached
+        return _INITIAL.get(key, lambda: self._settle(setup))
+
+    def _settle(self, setup: _Setup) -> mujoco.MjData:
+        """The start state built anew: the robot at its start pose holding the grasp, the cloth settled."""
+        p = setup.params
         m = setup.model
         d = mujoco.MjData(m)
         d.qpos[setup.qadr] = setup.start_pose
@@ -194,9 +193,6 @@ class DressingWorld:
         d.time = 0.0
         mujoco.mj_forward(m, d)
         mw.clear_warnings(d)
-        _INITIAL_CACHE[key] = d
-        while len(_INITIAL_CACHE) > _INITIAL_CACHE_SIZE:
-            _INITIAL_CACHE.popitem(last=False)
         return d
 
     def _apply_grasp(self, setup: _Setup, d: mujoco.MjData, grasp: Mapping[str, int | None]) -> None:

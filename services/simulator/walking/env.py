@@ -37,7 +37,6 @@ beyond fall_tilt_deg) or at episode_s. The seed drives only the start-pose noise
 
 from __future__ import annotations
 
-import collections
 import copy
 import dataclasses
 import functools
@@ -58,8 +57,7 @@ from services.simulator.walking.params import RewardWeights, WalkingParams
 from services.simulator.world import ActionSpec, ObservationSpec, PhysicsDiverged, State, WorldSpec, control_dt_ns
 
 _frozen = mw.frozen
-_INITIAL_CACHE: "collections.OrderedDict[tuple, mujoco.MjData]" = collections.OrderedDict()
-_INITIAL_CACHE_SIZE = 16
+_INITIAL = mw.InitialStates(16)
 """settled start states kept (one per model and stance)"""
 SUPPORT_LEFT, SUPPORT_RIGHT, SUPPORT_BOTH, SUPPORT_NONE = 0, 1, 2, 3
 """values of the "support" observation"""
@@ -226,10 +224,11 @@ class WalkingWorld:
         p = setup.params
         key = (p.model_config, p.com_height, p.step_width, p.settle_s, p.control_dt_s, p.ankle_tilt_gain,
                p.ankle_gyro_gain, p.stance_force_n)
-        cached = _INITIAL_CACHE.get(key)
-        if cached is not None:
-            _INITIAL_CACHE.move_to_end(key)
-            return cached
+        return _INITIAL.get(key, lambda: self._settle(setup))
+
+    def _settle(self, setup: _Setup) -> mujoco.MjData:
+        """The start state built anew: the stance set, then settled with the servos and the stabiliser on."""
+        p = setup.params
         m = setup.model
         d = mujoco.MjData(m)
         r = setup.root_qadr
@@ -250,9 +249,6 @@ class WalkingWorld:
         d.time = 0.0
         mujoco.mj_forward(m, d)
         mw.clear_warnings(d)
-        _INITIAL_CACHE[key] = d
-        while len(_INITIAL_CACHE) > _INITIAL_CACHE_SIZE:
-            _INITIAL_CACHE.popitem(last=False)
         return d
 
     # ------------------------------------------------------------------ episode
