@@ -147,7 +147,7 @@ def com_correction(com: ArrayLike, pelvis_yaw: ArrayLike, left_sole: ArrayLike, 
         if worst < tol:
             return q, pelvis
         # pelvis += J^-1 (com_plan - com_fk), J the standing pose's d com / d pelvis (feet fixed, about 0.8 I):
-        # a Newton-like step (the plain pelvis += error took 9 iterations to 1e-7 m on a 12-step walk)
+        # a Newton-like step (it converges in fewer iterations than the plain pelvis += error)
         pelvis = pelvis + np.einsum("nij,nj->ni", pr, (np.einsum("nji,nj->ni", pr, err)) @ _J_INV.T)
     raise ValueError(f"com: whole-body CoM correction did not converge (error {worst:.2e} m after {max_iter} "
                      "iterations)")

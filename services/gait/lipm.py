@@ -63,8 +63,8 @@ def footsteps(step_lengths: ArrayLike, step_width: float, turn: float = 0.0) -> 
     feet parallel); each foot lands at that frame's origin + R(heading) (0, +-step_width / 2).
 
     Cached on the arguments' values (a fresh copy is returned): a plan and each of its replans ask for the same
-    footsteps, and the small numpy calls took 51 us against 13 us for the lookup and copy, 12 steps
-    (python benchmarks/gait.py --stages: min of 15 x 50 calls, the 2-core dev machine under load).
+    footsteps, and the lookup and copy are faster than the small numpy calls (`python benchmarks/gait.py --stages`
+    times both).
     """
     s = np.asarray(step_lengths, dtype=np.float64).reshape(-1)
     if np.ndim(step_width) or np.ndim(turn):

@@ -94,8 +94,7 @@ def horizon(preview_s: float, dt: float) -> int:
 @functools.lru_cache(maxsize=8)
 def _mode_powers(dt: float, com_height: float, q: float, r: float, n: int, length: int) -> NDArray:
     """(length, 3) poles ** k, k = 0..length-1, read-only and cached (callers slice the first rows they need): the
-    elementwise power took 58 us of the uncached free response's 84 us over 790 samples
-    (python benchmarks/gait.py --stages: min of 15 x 50 calls, the 2-core dev machine under load)."""
+    elementwise power is most of the uncached free response (`python benchmarks/gait.py --stages` times both)."""
     lam = gains(dt, com_height, q, r, n).poles[None, :] ** np.arange(length)[:, None]
     lam.flags.writeable = False
     return lam
@@ -138,9 +137,8 @@ def track(zmp_ref: ArrayLike, *, dt: float, com_height: float, preview_s: float,
     np.subtract(ref[1:].T, ref[0][:, None], out=pad[:, :tn - 1])
     pad[:, tn - 1:] = (ref[-1] - ref[0])[:, None]
     # w_k = sum_j f_j p_ref[k + j], j = 1..n (Kajita 2003, eq. 11): a correlation, by FFT of a 5-smooth size
-    # >= T + n - 1 (so no wrap-around reaches the T samples kept): 88 us against 169 us for numpy's direct
-    # np.correlate, both axes, 1,581 samples x 240 gains (python benchmarks/gait.py --stages: min of 15 x 50 calls,
-    # the 2-core dev machine under load); its round-off moved the states of the reference plans by at most 1.1e-11
+    # >= T + n - 1 (so no wrap-around reaches the T samples kept): faster than numpy's direct np.correlate on both
+    # axes for 1,581 samples x 240 gains (`python benchmarks/gait.py --stages` times both); its round-off moved the states of the reference plans by at most 1.1e-11
     # (m, m/s, m/s^2) against the direct sum
     size = scipy.fft.next_fast_len(tn + n - 1, real=True)
     w = scipy.fft.irfft(scipy.fft.rfft(pad, size) * _preview_spectrum(*key, size), size)[:, :tn]
@@ -191,8 +189,8 @@ def zmp_reference(t: ArrayLike, starts: ArrayLike, points_from: ArrayLike, point
     s /= np.asarray(durations, dtype=np.float64).take(i)
     s = smoothstep(s) if smooth else np.clip(s, 0.0, 1.0)
     p0, p1 = np.asarray(points_from, dtype=np.float64), np.asarray(points_to, dtype=np.float64)
-    # per phase, then gathered with take: gathering 1,581 rows of a (P, 2) array by fancy indexing took 42 us
-    # against take's 3 us (python benchmarks/gait.py --stages: min of 15 x 50 calls, the dev machine under load)
+    # per phase, then gathered with take, which is faster than fancy indexing for these row gathers
+    # (`python benchmarks/gait.py --stages` times both)
     out = (p1 - p0).take(i, axis=0)
     out *= s[:, None]
     out += p0.take(i, axis=0)

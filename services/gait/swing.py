@@ -24,8 +24,7 @@ def polynomial_profile(s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.fl
     if s.ndim == 0:
         return s * s * s * (10.0 + s * (-15.0 + 6.0 * s)), 64.0 * (s * (1.0 - s)) ** 3
     # in place: h in the same order of operations as the scalar branch (the same bits); z = 64 u u u, within an
-    # ulp of 64 u ** 3, because u ** 3 took 12 us against 3.5 us for u * u * u on 1,581 samples
-    # (python benchmarks/gait.py --stages: min of 15 x 50 calls, the 2-core dev machine under load)
+    # ulp of 64 u ** 3, because u * u * u is faster than u ** 3 (`python benchmarks/gait.py --stages` times both)
     h = s * 6.0
     h += -15.0
     h *= s
@@ -71,7 +70,7 @@ def swing_ankle(s: ArrayLike, start: ArrayLike, end: ArrayLike, swing_height: fl
     h = np.asarray(h)
     out = np.empty(np.broadcast_shapes(h.shape, d.shape[:-1]) + (3,))
     # column by column: h[:, None] times the (N, 3)[:, :2] view runs numpy's inner loop 2 elements at a time
-    # (30 us against 6 us for both columns on 1,581 samples: python benchmarks/gait.py --stages, min of 15 x 50)
+    # (slower than two column passes: `python benchmarks/gait.py --stages` times both)
     for j in (0, 1):
         np.multiply(h, d[..., j], out=out[..., j])
         out[..., j] += start[..., j]

@@ -272,8 +272,7 @@ class WalkingWorld:
 
         `donate`: the caller gives `state` up (a rollout keeps no intermediate states), so its
         physics data is advanced in place instead of copied; `state` must not be used afterwards.
-        Copying an MjData is the dearest part of a step: 400 standing steps took about 0.7 ms each
-        donated and 3.0 ms each copied (1 ms timestep, on the 2-core machine they were written on).
+        Copying an MjData costs more than the physics of a control step, so a rollout donates.
         """
         setup = self._setup
         p = setup.params
