@@ -5,6 +5,7 @@
     valet rollout --world W ...         run rollouts over every live simulator worker
     valet train [--space bgplvm ...]    start a policy-search run on a live learner and follow it
     valet learner reconstruction|curves the learner's experiments (a system of workers of their own)
+    valet learner rooms|rl              hg-DAgger/Q against DQN/DRQN in the rooms world; one run of them
     valet walk [--steps N ...]          plan a walk, run it on a worker, print its figures against the goals
     valet replay FILE.mcap [--rate X]   publish a recording back onto Zenoh
     valet mcap recover BROKEN FIXED     rebuild a finished MCAP from a truncated one

@@ -171,6 +171,31 @@ def tensor_array(msg: sim_pb2.Tensor) -> np.ndarray:
     return np.asarray(msg.values, dtype=np.float64).reshape(shape)
 
 
+ARRAY_DTYPES = ("float32", "float64", "uint8", "int32", "int64", "bool")
+"""dtypes a ``valet.Array`` may carry (anything else is refused: the bytes come from the network)"""
+
+
+def array(values: np.ndarray) -> sim_pb2.Array:
+    """A ``valet.Array`` (shape, dtype, raw little-endian bytes) of an array."""
+    arr = np.asarray(values)
+    if arr.dtype.name not in ARRAY_DTYPES:
+        raise ValueError(f"array dtype {arr.dtype.name} is not one of {', '.join(ARRAY_DTYPES)}")
+    le = arr.astype(arr.dtype.newbyteorder("<"), copy=False)
+    return sim_pb2.Array(shape=list(arr.shape), dtype=arr.dtype.name, data=np.ascontiguousarray(le).tobytes())
+
+
+def array_value(msg: sim_pb2.Array) -> np.ndarray:
+    """The numpy array of a ``valet.Array`` (a read-only view of its bytes); ``ValueError`` naming what is wrong."""
+    if msg.dtype not in ARRAY_DTYPES:
+        raise ValueError(f"array dtype {msg.dtype!r} is not one of {', '.join(ARRAY_DTYPES)}")
+    dt = np.dtype(msg.dtype).newbyteorder("<")
+    shape = tuple(int(s) for s in msg.shape)
+    n = int(np.prod(shape)) if shape else 1
+    if len(msg.data) != n * dt.itemsize:
+        raise ValueError(f"array of shape {shape} and dtype {msg.dtype} needs {n * dt.itemsize} bytes, has {len(msg.data)}")
+    return np.frombuffer(msg.data, dtype=dt).reshape(shape)
+
+
 def series_array(result: sim_pb2.RolloutResult, name: str) -> np.ndarray:
     """One recorded observation of a rollout's result as a (steps, *shape) float64 array (KeyError: not recorded)."""
     s = result.series[name] if name in result.series else None

@@ -20,7 +20,7 @@ class Trajectory(_message.Message):
     def __init__(self, joint_names: _Optional[_Iterable[str]] = ..., dof: _Optional[int] = ..., dt_ns: _Optional[int] = ..., positions: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class RolloutRequest(_message.Message):
-    __slots__ = ("world", "seed", "params", "trajectory", "render", "episode_id", "demonstration")
+    __slots__ = ("world", "seed", "params", "trajectory", "render", "episode_id", "demonstration", "policy")
     class ParamsEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
@@ -35,6 +35,7 @@ class RolloutRequest(_message.Message):
     RENDER_FIELD_NUMBER: _ClassVar[int]
     EPISODE_ID_FIELD_NUMBER: _ClassVar[int]
     DEMONSTRATION_FIELD_NUMBER: _ClassVar[int]
+    POLICY_FIELD_NUMBER: _ClassVar[int]
     world: str
     seed: int
     params: _containers.ScalarMap[str, float]
@@ -42,7 +43,77 @@ class RolloutRequest(_message.Message):
     render: bool
     episode_id: str
     demonstration: bool
-    def __init__(self, world: _Optional[str] = ..., seed: _Optional[int] = ..., params: _Optional[_Mapping[str, float]] = ..., trajectory: _Optional[_Union[Trajectory, _Mapping]] = ..., render: _Optional[bool] = ..., episode_id: _Optional[str] = ..., demonstration: _Optional[bool] = ...) -> None: ...
+    policy: NetworkPolicy
+    def __init__(self, world: _Optional[str] = ..., seed: _Optional[int] = ..., params: _Optional[_Mapping[str, float]] = ..., trajectory: _Optional[_Union[Trajectory, _Mapping]] = ..., render: _Optional[bool] = ..., episode_id: _Optional[str] = ..., demonstration: _Optional[bool] = ..., policy: _Optional[_Union[NetworkPolicy, _Mapping]] = ...) -> None: ...
+
+class Array(_message.Message):
+    __slots__ = ("shape", "dtype", "data")
+    SHAPE_FIELD_NUMBER: _ClassVar[int]
+    DTYPE_FIELD_NUMBER: _ClassVar[int]
+    DATA_FIELD_NUMBER: _ClassVar[int]
+    shape: _containers.RepeatedScalarFieldContainer[int]
+    dtype: str
+    data: bytes
+    def __init__(self, shape: _Optional[_Iterable[int]] = ..., dtype: _Optional[str] = ..., data: _Optional[bytes] = ...) -> None: ...
+
+class Network(_message.Message):
+    __slots__ = ("spec_json", "weights")
+    class WeightsEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: Array
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[_Union[Array, _Mapping]] = ...) -> None: ...
+    SPEC_JSON_FIELD_NUMBER: _ClassVar[int]
+    WEIGHTS_FIELD_NUMBER: _ClassVar[int]
+    spec_json: str
+    weights: _containers.MessageMap[str, Array]
+    def __init__(self, spec_json: _Optional[str] = ..., weights: _Optional[_Mapping[str, Array]] = ...) -> None: ...
+
+class NetworkPolicy(_message.Message):
+    __slots__ = ("low", "meta", "epsilon", "kappa", "segment_steps", "run_seed", "index", "observation", "repeat_mu", "max_repeat")
+    LOW_FIELD_NUMBER: _ClassVar[int]
+    META_FIELD_NUMBER: _ClassVar[int]
+    EPSILON_FIELD_NUMBER: _ClassVar[int]
+    KAPPA_FIELD_NUMBER: _ClassVar[int]
+    SEGMENT_STEPS_FIELD_NUMBER: _ClassVar[int]
+    RUN_SEED_FIELD_NUMBER: _ClassVar[int]
+    INDEX_FIELD_NUMBER: _ClassVar[int]
+    OBSERVATION_FIELD_NUMBER: _ClassVar[int]
+    REPEAT_MU_FIELD_NUMBER: _ClassVar[int]
+    MAX_REPEAT_FIELD_NUMBER: _ClassVar[int]
+    low: _containers.RepeatedCompositeFieldContainer[Network]
+    meta: Network
+    epsilon: _containers.RepeatedScalarFieldContainer[float]
+    kappa: float
+    segment_steps: int
+    run_seed: int
+    index: int
+    observation: str
+    repeat_mu: float
+    max_repeat: int
+    def __init__(self, low: _Optional[_Iterable[_Union[Network, _Mapping]]] = ..., meta: _Optional[_Union[Network, _Mapping]] = ..., epsilon: _Optional[_Iterable[float]] = ..., kappa: _Optional[float] = ..., segment_steps: _Optional[int] = ..., run_seed: _Optional[int] = ..., index: _Optional[int] = ..., observation: _Optional[str] = ..., repeat_mu: _Optional[float] = ..., max_repeat: _Optional[int] = ...) -> None: ...
+
+class Segment(_message.Message):
+    __slots__ = ("goal", "flags", "observations", "actions", "pseudo_rewards", "success", "truncated", "rewards")
+    GOAL_FIELD_NUMBER: _ClassVar[int]
+    FLAGS_FIELD_NUMBER: _ClassVar[int]
+    OBSERVATIONS_FIELD_NUMBER: _ClassVar[int]
+    ACTIONS_FIELD_NUMBER: _ClassVar[int]
+    PSEUDO_REWARDS_FIELD_NUMBER: _ClassVar[int]
+    SUCCESS_FIELD_NUMBER: _ClassVar[int]
+    TRUNCATED_FIELD_NUMBER: _ClassVar[int]
+    REWARDS_FIELD_NUMBER: _ClassVar[int]
+    goal: int
+    flags: _containers.RepeatedScalarFieldContainer[bool]
+    observations: Array
+    actions: _containers.RepeatedScalarFieldContainer[int]
+    pseudo_rewards: _containers.RepeatedScalarFieldContainer[float]
+    success: bool
+    truncated: bool
+    rewards: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, goal: _Optional[int] = ..., flags: _Optional[_Iterable[bool]] = ..., observations: _Optional[_Union[Array, _Mapping]] = ..., actions: _Optional[_Iterable[int]] = ..., pseudo_rewards: _Optional[_Iterable[float]] = ..., success: _Optional[bool] = ..., truncated: _Optional[bool] = ..., rewards: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class Series(_message.Message):
     __slots__ = ("shape", "values", "names")
@@ -55,7 +126,7 @@ class Series(_message.Message):
     def __init__(self, shape: _Optional[_Iterable[int]] = ..., values: _Optional[_Iterable[float]] = ..., names: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class RolloutResult(_message.Message):
-    __slots__ = ("episode_id", "world", "worker", "seed", "steps", "sim_time_ns", "wall_time_s", "rewards", "total_reward", "success", "metrics", "trajectory", "series")
+    __slots__ = ("episode_id", "world", "worker", "seed", "steps", "sim_time_ns", "wall_time_s", "rewards", "total_reward", "success", "metrics", "trajectory", "series", "segments", "subgoals")
     class MetricsEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
@@ -83,6 +154,8 @@ class RolloutResult(_message.Message):
     METRICS_FIELD_NUMBER: _ClassVar[int]
     TRAJECTORY_FIELD_NUMBER: _ClassVar[int]
     SERIES_FIELD_NUMBER: _ClassVar[int]
+    SEGMENTS_FIELD_NUMBER: _ClassVar[int]
+    SUBGOALS_FIELD_NUMBER: _ClassVar[int]
     episode_id: str
     world: str
     worker: str
@@ -96,7 +169,9 @@ class RolloutResult(_message.Message):
     metrics: _containers.ScalarMap[str, float]
     trajectory: Trajectory
     series: _containers.MessageMap[str, Series]
-    def __init__(self, episode_id: _Optional[str] = ..., world: _Optional[str] = ..., worker: _Optional[str] = ..., seed: _Optional[int] = ..., steps: _Optional[int] = ..., sim_time_ns: _Optional[int] = ..., wall_time_s: _Optional[float] = ..., rewards: _Optional[_Iterable[float]] = ..., total_reward: _Optional[float] = ..., success: _Optional[bool] = ..., metrics: _Optional[_Mapping[str, float]] = ..., trajectory: _Optional[_Union[Trajectory, _Mapping]] = ..., series: _Optional[_Mapping[str, Series]] = ...) -> None: ...
+    segments: _containers.RepeatedCompositeFieldContainer[Segment]
+    subgoals: _containers.RepeatedScalarFieldContainer[bool]
+    def __init__(self, episode_id: _Optional[str] = ..., world: _Optional[str] = ..., worker: _Optional[str] = ..., seed: _Optional[int] = ..., steps: _Optional[int] = ..., sim_time_ns: _Optional[int] = ..., wall_time_s: _Optional[float] = ..., rewards: _Optional[_Iterable[float]] = ..., total_reward: _Optional[float] = ..., success: _Optional[bool] = ..., metrics: _Optional[_Mapping[str, float]] = ..., trajectory: _Optional[_Union[Trajectory, _Mapping]] = ..., series: _Optional[_Mapping[str, Series]] = ..., segments: _Optional[_Iterable[_Union[Segment, _Mapping]]] = ..., subgoals: _Optional[_Iterable[bool]] = ...) -> None: ...
 
 class ResetRequest(_message.Message):
     __slots__ = ("world", "seed", "params")

@@ -1,4 +1,4 @@
-"""``valet learner reconstruction|curves`` (the seed's experiments) and ``valet train`` (a run on a live learner)."""
+"""``valet learner reconstruction|curves|rooms|rl`` (the seeds' experiments) and ``valet train`` (a run on a live learner)."""
 
 from __future__ import annotations
 

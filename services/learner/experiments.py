@@ -35,6 +35,7 @@ from rich.console import Console
 
 from common.client import WorkerPool
 from common.messages import sim_pb2
+from services.learner import rooms_experiment
 from services.learner.latent import GPLVM, PCA, BayesianGPLVM, reconstruction_rms
 from services.learner.policy import DEMO_STRIDE
 from services.learner.run import CLOTH_PARAMS, WORLD, Run, RunSpec, fetch_demonstrations, trajectory_message
@@ -294,12 +295,16 @@ def curves_main(args: CurvesArgs, console: Console) -> dict:
 def main(argv: list[str]) -> int:
     torch.set_num_threads(1)  # one thread: the workers use the other cores (and two threads contend on two cores)
     console = Console()
-    if not argv or argv[0] not in ("reconstruction", "curves"):
-        console.print("usage: valet learner reconstruction|curves [flags] (--help for each)")
+    if not argv or argv[0] not in ("reconstruction", "curves", "rooms", "rl"):
+        console.print("usage: valet learner reconstruction|curves|rooms|rl [flags] (--help for each)")
         return 2
     cmd, rest = argv[0], argv[1:]
     try:
-        if cmd == "reconstruction":
+        if cmd == "rooms":
+            rooms_experiment.cli(rest, console)
+        elif cmd == "rl":
+            rooms_experiment.rl_cli(rest, console)
+        elif cmd == "reconstruction":
             reconstruction_main(tyro.cli(ReconstructionArgs, args=rest, prog="valet learner reconstruction"), console)
         else:
             curves_main(tyro.cli(CurvesArgs, args=rest, prog="valet learner curves"), console)

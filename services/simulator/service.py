@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import threading
+import time
 import typing
 from dataclasses import dataclass
 from typing import Any, Iterator
@@ -168,6 +169,8 @@ class SimulatorService(Service):
         self._physics = threading.Lock()  # one physics thread: worlds are not thread-safe
         self._worlds: dict[str, World] = {}
         self._interactive: tuple[str, State] | None = None
+        self._envs: dict[tuple, Any] = {}
+        """the Gymnasium environment of the last policy rollout, by (world, observation mode, params)"""
         self.rollouts = 0
         self.steps = 0
         self.diverged = 0
@@ -208,6 +211,8 @@ class SimulatorService(Service):
     # --------------------------------------------------------------- queries
     def _on_rollout(self, req: sim_pb2.RolloutRequest, ctx: QueryContext) -> sim_pb2.RolloutResult:
         w = self.world(req.world)
+        if req.HasField("policy"):
+            return self._policy_rollout(w, req, ctx)
         params = self._params(w, req.params, render=req.render)
         spec = w.spec(params)
         traj = req.trajectory
@@ -262,6 +267,46 @@ class SimulatorService(Service):
         self.out_episode.publish(sim_pb2.EpisodeSummary(
             stamp_ns=out.sim_time_ns, episode_id=req.episode_id, world=req.world, steps=out.steps,
             total_reward=out.total_reward, success=out.success, wall_time_s=out.wall_time_s))
+        return res
+
+    def _policy_rollout(self, w: World, req: sim_pb2.RolloutRequest, ctx: QueryContext) -> sim_pb2.RolloutResult:
+        """An Ape-X actor's episode: the request's networks act on the world's Gymnasium environment."""
+        # The learner's networks and actor loop act here. Imported on the first policy rollout: torch adds about
+        # 190 MB and seconds of start-up to a worker that never acts (/usr/bin/time python -c "import torch").
+        from services.learner import actors, hierarchy
+
+        env_cls = worlds.env_class(req.world)
+        if env_cls is None:
+            raise ServiceError("validation", f"world {req.world!r} has no environment for policy rollouts")
+        if req.trajectory.positions or req.demonstration or req.render:
+            raise ServiceError("validation", "a policy rollout takes no trajectory, demonstration or render")
+        params = self._params(w, req.params)
+        key = (req.world, req.policy.observation, params)
+        env = self._envs.get(key)
+        try:
+            if env is None:
+                env = env_cls(params=params, obs_mode=req.policy.observation or "symbolic")
+                self._envs = {key: env}  # one kept: the last one asked for
+            job = actors.job_from_request(req, len(env.subgoals))
+        except ValueError as exc:
+            raise ServiceError("validation", str(exc)) from None
+        with self._physics_turn(ctx):
+            self.busy = 1
+            t0 = time.perf_counter()
+            try:
+                ep = hierarchy.act(env, job, check=ctx.check)
+            except ValueError as exc:
+                raise ServiceError("validation", str(exc)) from None
+            finally:
+                self.busy = 0
+            self.rollouts += 1
+            self.steps += ep.steps
+        res = sim_pb2.RolloutResult(episode_id=req.episode_id, world=req.world, worker=self.instance, seed=req.seed,
+                                    wall_time_s=time.perf_counter() - t0)
+        actors.fill_result(res, ep)
+        self.out_episode.publish(sim_pb2.EpisodeSummary(
+            stamp_ns=int(ep.steps * w.spec(params).control_dt_ns), episode_id=req.episode_id, world=req.world,
+            steps=ep.steps, total_reward=ep.external_return, success=ep.success, wall_time_s=res.wall_time_s))
         return res
 
     def _step_result(self, w: World, s: State) -> sim_pb2.StepResult:

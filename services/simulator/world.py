@@ -259,15 +259,26 @@ class WorldEntry:
     module: str
     world_class: str
     params_class: str
+    env: str = ""
+    """"module:Class" of the world's Gymnasium environment, ``Class(params=, obs_mode=)`` (a discrete world with
+    subgoals: ``env.subgoals`` names them, ``info["subgoals"]`` says which are done), for policy rollouts; "": none"""
 
     def load(self) -> tuple[type, type]:
         mod = importlib.import_module(self.module)
         return getattr(mod, self.world_class), getattr(mod, self.params_class)
 
+    def load_env(self) -> type | None:
+        if not self.env:
+            return None
+        module, _, name = self.env.partition(":")
+        return getattr(importlib.import_module(module), name)
+
 
 WORLDS: dict[str, WorldEntry] = {
     "dressing": WorldEntry("services.simulator.dressing.env", "DressingWorld", "DressingParams"),
     "walking": WorldEntry("services.simulator.walking.env", "WalkingWorld", "WalkingParams"),
+    "rooms": WorldEntry("services.simulator.rooms.env", "RoomsWorld", "RoomsParams",
+                        env="services.simulator.rooms.gym_env:RoomsEnv"),
 }
 """every world, by name"""
 
@@ -309,6 +320,11 @@ def world_spec(name: str, params: Any = None) -> WorldSpec:
     """The spec of world `name` (under `params`, default its defaults) without building the world."""
     world_cls, _ = _entry(name).load()
     return world_cls.spec(params)
+
+
+def env_class(name: str) -> type | None:
+    """The Gymnasium environment class of world `name` (None: it has none)."""
+    return _entry(name).load_env()
 
 
 def make_world(name: str, **params: Any) -> World:

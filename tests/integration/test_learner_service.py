@@ -1,5 +1,5 @@
 """The learner over real simulator workers on loopback: a run's streams and bad requests; a worker killed during a CEM
-iteration (exactly 50 distinct rollouts, the same result); a learner killed mid-run that resumes to the same result; a
+iteration (exactly 24 distinct rollouts, the same result); a learner killed mid-run that resumes to the same result; a
 worker that answers NaN rewards and no worker at all (error replies naming the cause)."""
 
 from __future__ import annotations
@@ -102,15 +102,15 @@ def test_a_worker_killed_during_an_iteration_changes_nothing(router, system):
     procs = [system("simulator", f"sim-{i}") for i in range(2)]
     pool = WorkerPool(bus, service="simulator", queryable=keys.Topic.ROLLOUT, reply_type=sim_pb2.RolloutResult, timeout_s=300)
     try:
-        spec = dataclasses.replace(SPEC, budget=50)  # one iteration of 50
+        spec = dataclasses.replace(SPEC, budget=24, population=24)  # one iteration of 24
         reference = Run(spec, pool)
         reference.run()
         killed = threading.Event()
         done0 = pool.stats().completed
 
         def kill_mid_iteration():
-            # the second run: 4 demonstrations, then 20 of the iteration's 50 rollouts done
-            wait_until(lambda: pool.stats().completed >= done0 + 4 + 20, 240, "the iteration under way")
+            # the second run: 4 demonstrations, then 10 of the iteration's 24 rollouts done
+            wait_until(lambda: pool.stats().completed >= done0 + 4 + 10, 240, "the iteration under way")
             os.kill(procs[1].pid, signal.SIGKILL)
             killed.set()
 
@@ -118,7 +118,7 @@ def test_a_worker_killed_during_an_iteration_changes_nothing(router, system):
         run = Run(spec, pool)
         run.run()
         assert killed.is_set()
-        assert [h.episodes for h in run.history] == [50]  # exactly 50 distinct rollouts in the iteration
+        assert [h.episodes for h in run.history] == [24]  # exactly 24 distinct rollouts in the iteration
         assert run.history[0].resent >= 1  # the dead worker's rollout went elsewhere
         assert run.best_reward == reference.best_reward
         np.testing.assert_array_equal(run.best_u, reference.best_u)

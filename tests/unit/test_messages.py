@@ -4,7 +4,7 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from google.protobuf import descriptor_pb2
 
 from common import messages
-from common.messages import core_pb2, generate
+from common.messages import convert, core_pb2, generate, sim_pb2
 
 
 def test_registry_holds_valet_and_foxglove_schemas():
@@ -54,3 +54,18 @@ def test_file_descriptor_set_is_self_contained():
 
 def test_generated_modules_are_not_stale():
     assert generate.stale() == []
+
+
+def test_array_round_trips_raw_bytes_and_refuses_what_does_not_fit():
+    for a in (np.arange(12, dtype=np.float32).reshape(3, 4), np.array([True, False]), np.zeros((2, 0), np.uint8),
+              np.array(7, dtype=np.int64)):
+        back = convert.array_value(convert.array(a))
+        assert back.dtype == a.dtype and back.shape == a.shape and np.array_equal(back, a)
+    m = convert.array(np.ones(4, np.float32))
+    assert len(m.data) == 16  # 4 bytes a value, not a double each
+    with pytest.raises(ValueError, match="needs 16 bytes"):
+        convert.array_value(sim_pb2.Array(shape=[4], dtype="float32", data=b"\0" * 15))
+    with pytest.raises(ValueError, match="dtype 'object'"):
+        convert.array_value(sim_pb2.Array(shape=[1], dtype="object", data=b"\0" * 8))
+    with pytest.raises(ValueError, match="complex128"):
+        convert.array(np.zeros(2, np.complex128))
