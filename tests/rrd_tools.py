@@ -29,7 +29,7 @@ class Recording:
     """the time panel's timeline(s)"""
 
 
-TIMELINES = ("log_time", "sim_time")
+TIMELINES = ("log_time", "sim_time", "low_level_samples")
 
 
 def read(path: Path, *, values: tuple[str, ...] = ()) -> Recording:

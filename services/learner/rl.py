@@ -15,9 +15,10 @@ additions, each switchable in :class:`DQNConfig`: Double DQN targets (van Hassel
 returns (n = 3; Sutton 1988, as in Rainbow, Hessel et al. 2018), gradient-norm clipping and a linearly
 decaying step size. The defaults are a CartPole-v1 preset: rl-baselines3-zoo's tuned DQN (lr 2.3e-3, batch
 64, buffer 100k, learning starts 1k, 128 gradient steps every 256 env steps, target sync every 10 steps,
-epsilon 1 -> 0.04, 256x256) plus those additions. Measured here: with zoo's settings alone the greedy return
-at 100k steps oscillated (100-500); n-step returns made it reach 500 by 30k steps, and the step-size decay
-(to 1e-5 at 100k) damps the later oscillations.
+epsilon 1 -> 0.04, 256x256) plus those additions: n-step returns carry the reward back sooner, and the
+step-size decay (to 1e-5 at 100k) damps the greedy return's swings late in a 100k run (so the preset all but
+stops learning after 100k steps: set ``learning_rate_decay_steps=0`` for longer runs). ``python
+benchmarks/rl.py --cartpole`` measures the preset.
 
 DRQN replaces the first fully connected layer after the torso with an LSTM. The replay is episodic:
 transitions are stored in episode order and training samples sequences of ``burn_in + seq_len``

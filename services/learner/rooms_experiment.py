@@ -105,7 +105,8 @@ def run_one(method: str, seed: int, args: dict, *, progress: bool = False, on_ep
         agent = hierarchy.HgDaggerQ(env, seed=seed, config=config, actors=actors)
         report = None if on_episode is None else (
             lambda ep, hg: on_episode(hg.samples, ep.external_return, ep.success, hg.labels))
-        curve = agent.run(args["budget"], checkpoint=ckpt, on_episode=report,
+        curve = agent.run(args["budget"], checkpoint=ckpt, checkpoint_every=args.get("checkpoint_every", 25_000),
+                          on_episode=report,
                           progress=None if bar is None else (lambda n: bar[0].update(bar[1], completed=n)))
     finally:
         if bar is not None:
@@ -171,9 +172,9 @@ def _ms(values: list[float], fmt: str = "{:.2f}") -> str:
 
 
 def table(results: list[dict], dagger: list[dict], subgoals: tuple[str, ...]) -> str:
-    rows = ["| method | seeds | success (last 100) | external reward (last 100) | reached 90 % | samples to 90 % | "
-            "labels to 90 % | " + " | ".join(f"{g} success" for g in subgoals) + " |",
-            "|---|---|---|---|---|---|---|" + "---|" * len(subgoals)]
+    rows = ["| method | seeds | success (last 100) | external reward (last 100) | expert labels | reached 90 % | "
+            "samples to 90 % | labels to 90 % | " + " | ".join(f"{g} (last 100)" for g in subgoals) + " |",
+            "|---|---|---|---|---|---|---|---|" + "---|" * len(subgoals)]
     for m in METHODS:
         rs = [r for r in results if r["method"] == m]
         if not rs:
@@ -184,13 +185,15 @@ def table(results: list[dict], dagger: list[dict], subgoals: tuple[str, ...]) ->
         hit = [x for x in reach if x[0] is not None]
         sub = np.asarray([np.mean(np.asarray(r["subgoals"][-WINDOW:], dtype=np.float64), axis=0) for r in rs])
         subs = [_ms(sub[:, g].tolist()) for g in range(len(subgoals))]
-        rows.append(f"| {m} | {len(rs)} | {_ms(succ)} | {_ms(ret)} | {len(hit)}/{len(rs)} | "
+        labels = _ms([r["labels"][-1] for r in rs], "{:.0f}") if m.startswith("hg-") else "none"
+        rows.append(f"| {m} | {len(rs)} | {_ms(succ)} | {_ms(ret)} | {labels} | {len(hit)}/{len(rs)} | "
                     f"{_ms([h[0] for h in hit], '{:.0f}')} | {_ms([h[1] for h in hit], '{:.0f}')} | " + " | ".join(subs) + " |")
     if dagger:
         reached = [d for d in dagger if d["success_rate"] and d["success_rate"][-1] >= TARGET]
-        rows.append(f"| flat DAgger (labels every step) | {len(dagger)} | last evaluation: "
-                    f"{_ms([d['success_rate'][-1] for d in dagger])} | | {len(reached)}/{len(dagger)} | | "
-                    f"{_ms([d['labels'][-1] for d in reached], '{:.0f}')} |" + " |" * len(subgoals))
+        rows.append(f"| flat DAgger (low-level labels, every visited state) | {len(dagger)} | last evaluation: "
+                    f"{_ms([d['success_rate'][-1] for d in dagger])} | | {_ms([d['labels'][-1] for d in dagger], '{:.0f}')} | "
+                    f"{len(reached)}/{len(dagger)} | | {_ms([d['labels'][-1] for d in reached], '{:.0f}')} |"
+                    + " |" * len(subgoals))
     return "\n".join(rows)
 
 
@@ -316,6 +319,8 @@ class RlArgs:
     """simulator workers acting the hierarchical agents' episodes (0: in this process)"""
     out: Path = OUT
     """the curve (JSON) and the checkpoint (checkpoints/) go here; a run whose checkpoint exists resumes"""
+    checkpoint_every: int = 25_000
+    """low-level samples between checkpoints"""
     rrd: Path | None = None
     """stream the curve into this Rerun recording"""
     connect: str = ""
@@ -349,8 +354,10 @@ def rl_main(args: RlArgs, console: Console) -> dict:
         rec.log(f"{base}/success", rr.Scalars(float(np.mean(window[-WINDOW:]))))
         rec.log(f"{base}/labels", rr.Scalars(float(labels)))
 
+    if args.checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every: must be >= 1, got {args.checkpoint_every}")
     plain = {"out": str(args.out), "budget": args.budget, "workers": args.workers, "obs_mode": args.obs_mode,
-             "world_params": parse_assignments(args.world_params)}
+             "world_params": parse_assignments(args.world_params), "checkpoint_every": args.checkpoint_every}
     r = run_one(args.method, args.seed, plain, progress=True, on_episode=stream if sinks else None)
     path = args.out / f"{args.method}-s{args.seed}-b{args.budget}.json"
     path.write_text(json.dumps(r))

@@ -105,9 +105,8 @@ def test_a_50ms_handler_on_a_100hz_stream_does_not_delay_ping_status_or_other_in
     assert latest["tick_delay_p95_ms"] < 25.0, latest
     assert latest["frames_handled"] >= 20 and latest["input/frames/skipped"] >= 100, latest
     assert latest["frame_age_max_ms"] < 150.0, latest  # it works on the newest frame: at most a handler period old
-    inline = _run(router, tmp_path, "inline", seconds=1.0)
-    # The contrast: inline, every frame waits its turn and the backlog grows (50 ms of work per 10 ms of stream;
-    # one second of stream is five of work, so the last frames are seconds old).
+    inline = _run(router, tmp_path, "inline")
+    # The contrast: inline, every frame waits its turn and the backlog grows (50 ms of work per 10 ms of stream).
     assert inline["frame_age_max_ms"] > 1000.0 and inline["frame_age_max_ms"] > 10 * latest["frame_age_max_ms"], (inline, latest)
 
 

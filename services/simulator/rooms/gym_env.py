@@ -1,6 +1,6 @@
-"""RoomsEnv: the rooms task as a gymnasium environment (registered as "valet/Rooms-v0").
+"""RoomsEnv: the rooms task as a gymnasium environment (registered as "Valet/Rooms-v0").
 
-    env = gymnasium.make("valet/Rooms-v0", obs_mode="symbolic")   # or obs_mode="image", params=RoomsParams(...)
+    env = gymnasium.make("Valet/Rooms-v0", obs_mode="symbolic")   # or obs_mode="image", params=RoomsParams(...)
     obs, info = env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(1)         # constants.ACTION_LABELS order
     core = env.unwrapped.core                                      # the RoomsCore (snapshot/restore)
@@ -12,7 +12,7 @@ values in [-1, 1], for a plain MLP. obs_mode "image": the first-person image alo
 subgoals achieved at this step, "subgoals": (axe, log, door, gold) done as bools in ``env.subgoals``
 order, "task_success", "time_s"}; terminated on the gold, truncated at params.episode_s.
 
-Without importing this module first, ``gymnasium.make("services.simulator.rooms.gym_env:valet/Rooms-v0")``
+Without importing this module first, ``gymnasium.make("services.simulator.rooms.gym_env:Valet/Rooms-v0")``
 imports and registers it.
 """
 
@@ -30,7 +30,7 @@ from services.simulator.rooms.params import RoomsParams
 from services.simulator.rooms.tasks import SUBGOALS
 
 OBS_MODES = ("symbolic", "image")
-ENV_ID = "valet/Rooms-v0"
+ENV_ID = "Valet/Rooms-v0"
 
 
 class RoomsEnv(gymnasium.Env):

@@ -5,7 +5,7 @@ then mj_kinematics + mj_camlight). Walls are one box per wall cell, WALL_HEIGHT_
 log, door and gold blocks are mocap bodies placed per episode (mocap_pos) and a broken log or an
 open door is moved below the floor. The diamond axe hangs in front of the camera on a slide joint,
 below the floor until it has been dispensed. Shadows, reflections and anti-aliasing are off (with
-MuJoCo's default visuals a 48 px frame costs ~30x more).
+MuJoCo's default visuals a frame costs many times more).
 """
 
 from __future__ import annotations
