@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from services.learner import rooms_experiment
 from tests import rrd_tools
@@ -24,6 +25,7 @@ def _cmd(out, rrd):
             str(BUDGET), "--checkpoint-every", str(EVERY), "--out", str(out), "--rrd", str(rrd), "--world-params", *WORLD]
 
 
+@pytest.mark.slow  # 26 s in the latest fresh-clone run; the default run checks resuming in-process (test_hierarchy.py)
 def test_a_killed_run_resumes_to_the_uninterrupted_curve_and_streams_it_to_rerun(tmp_path):
     out, rrd = tmp_path / "run", tmp_path / "curve.rrd"
     ckpt = out / "checkpoints" / f"hg-dqn-s1-b{BUDGET}.pkl"

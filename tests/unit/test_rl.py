@@ -118,7 +118,7 @@ def test_dqn_learns_chain():
 
 
 def test_drqn_remembers_cue_dqn_cannot():
-    drqn, _ = rl.train(Cue, algo="drqn", total_steps=3_000, seed=0, config=CUE_DRQN)
+    drqn, _ = rl.train(Cue, algo="drqn", total_steps=2_000, seed=0, config=CUE_DRQN)
     dqn, _ = rl.train(Cue, algo="dqn", total_steps=1_000, seed=0, config=CUE_DQN)
     assert cue_success(drqn) == 1.0
     assert cue_success(dqn) == 0.5  # the choice step looks the same for both cues: one is always wrong
