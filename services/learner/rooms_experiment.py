@@ -126,7 +126,6 @@ def _bar(name: str, total: int):
 
 
 def _worker_actors(n: int, params: dict[str, float], obs_mode: str):
-    from common.client import WorkerPool  # noqa: F401  (the pool comes from the launched system)
     from deploy.launch import system_workers
     from services.learner.actors import WorkerActors
 
