@@ -18,6 +18,9 @@ A system file says which services run, how many replicas, with which parameters:
     [services.logger.config]          # that service's frozen config dataclass, field by field
     output_dir = "out/recordings"
 
+    [security]                        # optional: SecurityConfig, Zenoh authentication and access control
+    keystore = "out/security"
+
 Every field is checked against its dataclass: an unknown field or a wrong type is a
 :class:`ConfigError` naming the field (``services.logger.config.rotate_mb: expected float, got 'x'``).
 """
@@ -134,6 +137,25 @@ def from_table(cls: type[T], table: dict[str, Any], *, where: str = "") -> T:
 
 
 @dataclass(frozen=True)
+class SecurityConfig:
+    """The ``[security]`` table: Zenoh user/password authentication and access control (deploy/security/README.md).
+
+    With it, the router admits only the users of the keystore's dictionary and applies the access-control
+    rules; every service joins as a client of the router (so that all its traffic passes those rules) with
+    its role's credentials. Paths are relative to the working directory, as the services' output paths.
+    """
+
+    keystore: Path = Path("out/security")
+    """Directory made by 'valet security keystore DIR': users.txt (the router's dictionary), roles/<role>.cred
+    (one per role), tls/ (deploy/security/make_certs.sh DIR/tls)."""
+    access_control: Path | None = None
+    """JSON5 file of Zenoh's access_control section for the router; none: the rules of the roles of deploy/graph.toml
+    for the system's namespace ('valet security acl' prints them)."""
+    tls: bool = False
+    """The router listens on tls/ endpoints with tls/router.pem of the keystore; services check it against tls/ca.pem."""
+
+
+@dataclass(frozen=True)
 class ServiceEntry:
     """One service of a system file."""
 
@@ -157,6 +179,8 @@ class SystemConfig:
     ready_timeout_s: float = 60.0
     stop_on: str = ""
     """key expression (relative to the namespace): stop the system once a sample arrives on it"""
+    security: SecurityConfig | None = None
+    """the ``[security]`` table; none: no authentication, no access control"""
 
     def service(self, name: str) -> ServiceEntry:
         for s in self.services:
@@ -165,7 +189,7 @@ class SystemConfig:
         raise ConfigError(f"services.{name}: not in system file {self.path}")
 
 
-_SYSTEM_KEYS = {"system", "transport", "router", "services"}
+_SYSTEM_KEYS = {"system", "transport", "router", "services", "security"}
 _ENTRY_KEYS = {"replicas", "instances", "config", "restart", "args", "instance_prefix"}
 
 
@@ -186,6 +210,11 @@ def parse_system(data: dict[str, Any], *, path: Path | None = None) -> SystemCon
     if set(router) - {"listen"}:
         raise ConfigError(f"router.{sorted(set(router) - {'listen'})[0]}: unknown field")
     listen = _coerce(router.get("listen", []), tuple[str, ...], "router.listen")
+    security = _coerce(data["security"], SecurityConfig, "security") if "security" in data else None
+    if security is not None and security.tls:
+        plain = [ep for ep in listen if not ep.startswith("tls/")]
+        if plain:
+            raise ConfigError(f"router.listen: security.tls needs tls/ endpoints, got {plain[0]!r}")
     entries = []
     for svc, table in data.get("services", {}).items():
         where = f"services.{svc}"
@@ -214,7 +243,7 @@ def parse_system(data: dict[str, Any], *, path: Path | None = None) -> SystemCon
                 args=_coerce(table.get("args", []), tuple[str, ...], f"{where}.args"),
             )
         )
-    return SystemConfig(name, path, duration, transport, listen, tuple(entries), ready, stop_on)
+    return SystemConfig(name, path, duration, transport, listen, tuple(entries), ready, stop_on, security)
 
 
 def load_system(path: str | Path) -> SystemConfig:

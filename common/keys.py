@@ -143,6 +143,11 @@ def any_instance_under(service: str, prefix: str, *, ns: str = DEFAULT_NAMESPACE
     return f"{_check('namespace', ns)}/{_check('service', service)}/*/{_check('topic', prefix, multi=True)}/*"
 
 
+def any_key_of(service: str, *, ns: str = DEFAULT_NAMESPACE) -> str:
+    """Key expression for every stream and queryable of every instance of ``service`` (what only it may write)."""
+    return f"{_check('namespace', ns)}/{_check('service', service)}/*/**"
+
+
 def everything(*, ns: str = DEFAULT_NAMESPACE) -> str:
     """Key expression matching every key of the namespace (what the logger records)."""
     return f"{_check('namespace', ns)}/**"

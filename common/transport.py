@@ -4,12 +4,15 @@ Every service and tool takes the same flags (zenoh-python examples' common helpe
 ``--mode``, ``--connect``, ``--listen``, ``--namespace`` and ``--cfg KEY:VALUE`` (a JSON5 value inserted at a Zenoh
 config path). Multicast scouting is off unless asked for, so that tests on loopback never find a
 stranger's session; the link lease is short so that a hung peer is detected in about a second.
+``--credentials FILE`` names a file holding the process's Zenoh user and password (user/password
+authentication), so that no password shows on a command line (deploy/security/README.md).
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Literal
 
 import zenoh
@@ -41,18 +44,13 @@ class TransportConfig:
     """Enable multicast scouting (off: peers are found only through connect/listen endpoints)."""
     lease_ms: int = 1000
     """Link lease, milliseconds: a peer silent this long is declared gone (liveliness tokens drop)."""
+    credentials: Path | None = None
+    """File holding this process's Zenoh user and password as one 'user:password' line (a role's file of
+    'valet security keystore'); none: no user/password authentication."""
 
     def with_connect(self, *endpoints: str) -> "TransportConfig":
         """A copy that also connects to ``endpoints``."""
-        return TransportConfig(
-            mode=self.mode,
-            connect=tuple(dict.fromkeys(self.connect + endpoints)),
-            listen=self.listen,
-            namespace=self.namespace,
-            cfg=self.cfg,
-            scouting=self.scouting,
-            lease_ms=self.lease_ms,
-        )
+        return replace(self, connect=tuple(dict.fromkeys(self.connect + endpoints)))
 
     def to_args(self) -> list[str]:
         """Command-line flags that rebuild this config in a child process (the launcher uses it)."""
@@ -65,7 +63,23 @@ class TransportConfig:
             args += ["--cfg", *self.cfg]
         if self.scouting:
             args += ["--scouting"]
+        if self.credentials is not None:
+            args += ["--credentials", str(self.credentials)]
         return args
+
+
+def read_credentials(path: Path) -> tuple[str, str]:
+    """The (user, password) of a credentials file: one 'user:password' line, the format of a line of the
+    router's dictionary file. :class:`TransportError` for a file that is missing or not of that form."""
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise TransportError(f"credentials file {path}: {exc.strerror}") from None
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    user, sep, password = lines[0].partition(":") if len(lines) == 1 else ("", "", "")
+    if not (sep and user.strip() and password.strip()):
+        raise TransportError(f"credentials file {path}: expected one 'user:password' line")
+    return user.strip(), password.strip()
 
 
 def _insert(conf: zenoh.Config, path: str, value: object) -> None:
@@ -92,6 +106,10 @@ def zenoh_config(t: TransportConfig) -> zenoh.Config:
     _insert(conf, "transport/link/tx/keep_alive", 4)
     # Every sample gets a Zenoh timestamp: the logger records it as log time.
     _insert(conf, "timestamping/enabled", True)
+    if t.credentials is not None:
+        user, password = read_credentials(t.credentials)
+        _insert(conf, "transport/auth/usrpwd/user", user)
+        _insert(conf, "transport/auth/usrpwd/password", password)
     for entry in t.cfg:
         key, sep, raw = entry.partition(":")
         if not sep or not key:
@@ -141,4 +159,5 @@ def timestamp_ns(ts: "zenoh.Timestamp | None") -> int | None:
     return None if ts is None else int(ts.get_time_as_ntp64().as_nanos())
 
 
-__all__ = ["TransportConfig", "TransportError", "zenoh_config", "open_session", "flush", "loopback", "timestamp_ns"]
+__all__ = ["TransportConfig", "TransportError", "zenoh_config", "open_session", "read_credentials", "flush", "loopback",
+           "timestamp_ns"]

@@ -11,6 +11,7 @@
     valet mcap recover BROKEN FIXED     rebuild a finished MCAP from a truncated one
     valet view FILE.rrd [--port P]      open a Rerun recording in Rerun's web viewer (served until Ctrl-C)
     valet messages generate|check       compile the .proto files / check the committed modules
+    valet security keystore DIR|acl     role credentials for Zenoh authentication / the router's access rules
 """
 
 from __future__ import annotations

@@ -6,6 +6,8 @@ table (service, instance, host, pid, state, restarts, msgs/s, errors), restarts 
 with exponential backoff, and on Ctrl-C/SIGTERM (or after ``duration_s``) stops everything: SIGINT
 to each child, SIGKILL to any that outlive the grace period. ``--connect tcp/HOST:PORT`` joins
 another host's router instead of starting one and runs only the services of this system file.
+With a ``[security]`` table the router authenticates users and applies access control, and every
+process joins it as a client with its role's credentials (deploy/security/README.md).
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ from common.service import ServiceError, call
 from common.transport import DEFAULT_ROUTER_PORT, TransportConfig, open_session
 from common.bus import ZenohBus
 from deploy import graph
+from deploy.security import keystore
+from deploy.security.acl import OPERATOR
 
 DEFAULT_SYSTEM = "default.toml"
 
@@ -114,15 +118,19 @@ class Launcher:
         self.stop_event = threading.Event()
         self._lock = threading.Lock()
         self.alive: set[str] = set()
+        # Security first: a missing keystore file is a config error before anything listens.
+        security = system.security
         if connect:
             self.router_endpoints = connect
-            self.session = open_session(TransportConfig(mode="peer", connect=connect, namespace=self.ns, lease_ms=system.transport.lease_ms))
+            session_transport = self.joining(OPERATOR, TransportConfig(mode="peer", connect=connect, namespace=self.ns,
+                                                                       lease_ms=system.transport.lease_ms))
         else:
-            listen = system.router_listen or (f"tcp/127.0.0.1:{DEFAULT_ROUTER_PORT}",)
+            proto = "tls" if security is not None and security.tls else "tcp"
+            listen = system.router_listen or (f"{proto}/127.0.0.1:{DEFAULT_ROUTER_PORT}",)
             self.router_endpoints = _connect_endpoints(listen)
-            self.session = open_session(
-                TransportConfig(mode="router", listen=listen, namespace=self.ns, cfg=system.transport.cfg, lease_ms=system.transport.lease_ms)
-            )
+            router_cfg = keystore.router_cfg(security, ns=self.ns) if security is not None else ()
+            session_transport = TransportConfig(mode="router", listen=listen, namespace=self.ns, cfg=system.transport.cfg + router_cfg,
+                                                lease_ms=system.transport.lease_ms)
         child_transport = TransportConfig(
             mode="peer",
             connect=self.router_endpoints,
@@ -136,10 +144,11 @@ class Launcher:
                 argv = [sys.executable, "-m", f"services.{entry.name}", "--instance", inst, "--log-level", log_level]
                 if system.path is not None:
                     argv += ["--config", str(system.path)]
-                argv += child_transport.to_args() + list(entry.args)
+                argv += self.joining(entry.name, child_transport).to_args() + list(entry.args)
                 if rerun_serve and entry.name == "logger":
                     argv.append("--rerun-serve")
                 self.children.append(Child(entry.name, inst, argv, entry.restart))
+        self.session = open_session(session_transport)
         self._live_sub = self.session.liveliness().declare_subscriber(keys.any_alive(ns=self.ns), self._on_token, history=True)
         self._status_sub = self.session.declare_subscriber(keys.any_status(ns=self.ns), self._on_status)
         self.stop_on_seen = threading.Event()
@@ -147,6 +156,13 @@ class Launcher:
             self.session.declare_subscriber(f"{self.ns}/{system.stop_on}", lambda _s: self.stop_on_seen.set())
             if system.stop_on else None
         )
+
+    def joining(self, role: str, transport: TransportConfig) -> TransportConfig:
+        """How a process of ``role`` joins this system's router: ``transport`` as it is, or, with ``[security]``, as a
+        client with the role's credentials (:class:`ConfigError` for a keystore that lacks them)."""
+        if self.system.security is None:
+            return transport
+        return keystore.client_transport(self.system.security, role, transport)
 
     # ------------------------------------------------------------ tracking
     def _on_token(self, sample: zenoh.Sample) -> None:
@@ -326,7 +342,8 @@ def system_workers(system_file: Path, workers: int, *, timeout_s: float = 900.0)
         if missing:
             raise RuntimeError(f"not ready within {system.ready_timeout_s:.0f} s: {', '.join(c.instance for c in missing)}")
         ns = system.transport.namespace
-        bus = ZenohBus(open_session(TransportConfig(mode="peer", connect=launcher.router_endpoints, namespace=ns)))
+        bus = ZenohBus(open_session(launcher.joining(OPERATOR, TransportConfig(mode="peer", connect=launcher.router_endpoints,
+                                                                               namespace=ns))))
         pool = WorkerPool(bus, service="simulator", queryable=keys.Topic.ROLLOUT, reply_type=sim_pb2.RolloutResult,
                           timeout_s=timeout_s, namespace=ns)
         if not pool.wait_for_workers(workers, 60.0):
@@ -361,6 +378,9 @@ def run(args: LaunchArgs) -> int:
     try:
         launcher = Launcher(system, connect=args.connect, log_level=args.log_level, grace_s=args.grace_s,
                             rerun_serve=args.rerun_serve)
+    except ConfigError as exc:  # the [security] table names a file that is missing or malformed
+        print(f"valet launch: config error: {exc}", file=sys.stderr)
+        return 2
     except Exception as exc:  # zenoh cannot listen (port taken) or connect
         print(f"valet launch: cannot start the zenoh router/session: {exc}", file=sys.stderr)
         return 1
