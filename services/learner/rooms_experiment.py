@@ -266,8 +266,8 @@ def main(args: RoomsArgs, console: Console) -> dict:
         args.rrd.parent.mkdir(parents=True, exist_ok=True)
         rec.set_sinks(rr.FileSink(str(args.rrd)))
 
-    def path(m: str, s: int) -> Path:
-        return args.out / f"{m}-s{s}-b{args.budget}.json"
+    def path(m: str, s: int) -> Path:  # flat DAgger runs its iterations whatever the budget
+        return args.out / (f"{m}-s{s}.json" if m == "dagger" else f"{m}-s{s}-b{args.budget}.json")
 
     ctx = multiprocessing.get_context("spawn")
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

@@ -28,8 +28,9 @@ MIN_TIME_CHANGE = 0.5
 EPISODE_S = 1.0
 """Simulated seconds of the demonstration (the arms reach most of the way to the first keyframe)."""
 SCENE_TIMEOUT_S = 150.0
-SETTLE_TIMEOUT_S = 45.0
-"""Bound on the settle check (the viewer ingests a 1 MB recording in about a minute on 2 busy cores)."""
+SETTLE_TIMEOUT_S = 10.0
+"""Bound on the settle check, whose time is printed: the viewer ingests a 1 MB recording in about a minute on 2 busy
+cores, so the check mostly runs out; the screenshots after it show the scene whether or not it settled."""
 
 
 def _system(tmp, port: int) -> str:
