@@ -53,7 +53,11 @@ def setup_logging(level: str) -> None:
     )
 
 
-def fail(prog: str, message: str, code: int = 2) -> NoReturn:
+CONFIG_ERROR_EXIT = 2
+"""exit status of a service whose config (system file or flags) is wrong; it has printed one line naming the field"""
+
+
+def fail(prog: str, message: str, code: int = CONFIG_ERROR_EXIT) -> NoReturn:
     print(f"{prog}: {message}", file=sys.stderr)
     raise SystemExit(code)
 

@@ -47,6 +47,8 @@ M = TypeVar("M", bound=Message)
 
 DEFAULT_MAX_PAYLOAD = 32 * 1024 * 1024
 """bytes; larger inputs and queries are rejected before decoding (cause ``size``)."""
+MAX_LOGGED_CAUSES = 1000
+"""(cause, key) pairs whose first rejection :meth:`Service.record_error` logs; later new ones are only counted"""
 
 
 class Output(Generic[M]):
@@ -350,15 +352,21 @@ class Service:
 
     # ----------------------------------------------------------- accounting
     def record_error(self, code: str, key: str, reason: str) -> None:
-        """Count an error by cause; log the first one of each (cause, key) once, one line."""
+        """Count an error by cause; log the first one of each (cause, key) once, one line, for the first
+        ``MAX_LOGGED_CAUSES`` pairs (a storm on ever new keys must not grow the log without bound)."""
+        reason = reason[:300]  # a reason may quote what the sender sent: the status carries it every second
         with self._lock:
             self._errors[code] += 1
             self._last_error = f"{code} {key}: {reason}"
-            first = (code, key) not in self._logged_causes
-            if first and len(self._logged_causes) < 10_000:
+            first = (code, key) not in self._logged_causes and len(self._logged_causes) < MAX_LOGGED_CAUSES
+            if first:
                 self._logged_causes.add((code, key))
+            last = first and len(self._logged_causes) == MAX_LOGGED_CAUSES
         if first:
-            self.log.warning("rejected (%s) on %s: %s [further ones counted in status]", code, key, reason[:300])
+            self.log.warning("rejected (%s) on %s: %s [further ones counted in status]", code, key, reason)
+        if last:
+            self.log.warning("rejections of %d causes and keys logged: the next new ones are counted in status only",
+                             MAX_LOGGED_CAUSES)
 
     def _reply_error(self, q: RawQuery, code: str, message: str) -> None:
         self.record_error(code, q.key, message)

@@ -35,6 +35,7 @@ from common import keys, messages
 from common.config import ConfigError, SystemConfig, load_system
 from common.client import WorkerPool
 from common.messages import core_pb2, sim_pb2
+from common.runner import CONFIG_ERROR_EXIT
 from common.service import ServiceError, call
 from common.transport import DEFAULT_ROUTER_PORT, TransportConfig, open_session
 from common.bus import ZenohBus
@@ -263,9 +264,12 @@ class Launcher:
     def _stop(self, procs: list[Child]) -> None:
         deadline = time.monotonic() + self.grace_s
         for c in procs:
+            # A child still starting may not have installed its handlers yet: SIGINT would end it with a
+            # KeyboardInterrupt traceback, SIGTERM ends it quietly (and, once handled, as cleanly as SIGINT).
+            sig = signal.SIGTERM if c.state in ("starting", "restarting") else signal.SIGINT
             c.state = "stopping"
             try:
-                c.proc.send_signal(signal.SIGINT)  # type: ignore[union-attr]
+                c.proc.send_signal(sig)  # type: ignore[union-attr]
             except ProcessLookupError:
                 pass
         for c in procs:
@@ -397,6 +401,14 @@ def run(args: LaunchArgs) -> int:
         launcher.start_all()
         missing = launcher.wait_ready(system.ready_timeout_s)
         if missing and not launcher.stop_event.is_set():
+            exited = [c for c in missing if c.proc is not None and c.proc.poll() is not None]
+            if exited and exited[0].proc.returncode == CONFIG_ERROR_EXIT:
+                return CONFIG_ERROR_EXIT  # the service printed its one line naming the field (common.runner)
+            if exited:
+                c = exited[0]
+                print(f"valet launch: {c.service}/{c.instance} exited with {c.proc.returncode} while starting", file=sys.stderr)
+                code = 1
+                return code
             names = ", ".join(f"{c.service}/{c.instance}" for c in missing)
             print(f"valet launch: not ready within {system.ready_timeout_s:.0f} s: {names}", file=sys.stderr)
             code = 1

@@ -22,6 +22,8 @@ from common import biped
 from services.gait import ik, lipm, preview, swing as swing_mod
 
 MAX_STEPS = 1000
+MAX_SAMPLES = 200_000
+"""longest plan, samples (twice MAX_STEPS steps of 0.5 s at 5 ms): a request must not ask for minutes of planning"""
 MAX_TURN = 0.5
 """radians per step"""
 _LEG_MARGIN = 0.95
@@ -98,6 +100,8 @@ class WalkParams:
             raise ValueError(f"dt: {dt} s must be in (0, period / 4 = {period / 4:g}]")
         if abs(period / dt - round(period / dt)) > 1e-6:
             raise ValueError(f"dt: {dt} s does not divide the period {period} s")
+        if (self.steps + 2) * round(period / dt) > MAX_SAMPLES:
+            raise ValueError(f"dt: {self.steps} steps of {period} s every {dt} s exceed {MAX_SAMPLES} samples")
         ds = _finite("double_support", self.double_support)
         if not 0 <= ds < 0.9:
             raise ValueError(f"double_support: {ds} is outside [0, 0.9)")

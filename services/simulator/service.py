@@ -168,6 +168,9 @@ class SimulatorService(Service):
         self.out_episode = self.output(keys.Topic.EPISODE, sim_pb2.EpisodeSummary)
         self._physics = threading.Lock()  # one physics thread: worlds are not thread-safe
         self._worlds: dict[str, World] = {}
+        self._interactive_worlds: dict[str, World] = {}
+        """the worlds of the interactive episode (reset/step): a rollout between two steps resets its own instance,
+        never the model the episode's state belongs to"""
         self._interactive: tuple[str, State] | None = None
         self._envs: dict[tuple, Any] = {}
         """the Gymnasium environment of the last policy rollout, by (world, observation mode, params)"""
@@ -183,12 +186,14 @@ class SimulatorService(Service):
         self.queryable(T.INFO, self._on_info, sim_pb2.InfoRequest, workers=0)
 
     # ---------------------------------------------------------------- worlds
-    def world(self, name: str) -> World:
+    def world(self, name: str, *, interactive: bool = False) -> World:
+        """The served world ``name``: the rollouts' instance, or the interactive episode's (``interactive``)."""
         if name not in self.config.worlds:
             raise ServiceError("validation", f"world {name!r} is not served here (serving: {', '.join(self.config.worlds)})")
-        w = self._worlds.get(name)
+        cache = self._interactive_worlds if interactive else self._worlds
+        w = cache.get(name)
         if w is None:
-            w = self._worlds[name] = worlds.make_world(name)
+            w = cache[name] = worlds.make_world(name)
         return w
 
     def _params(self, w: World, values, *, render: bool | None = None) -> Any:
@@ -271,15 +276,15 @@ class SimulatorService(Service):
 
     def _policy_rollout(self, w: World, req: sim_pb2.RolloutRequest, ctx: QueryContext) -> sim_pb2.RolloutResult:
         """An Ape-X actor's episode: the request's networks act on the world's Gymnasium environment."""
-        # The learner's networks and actor loop act here. Imported on the first policy rollout: torch adds about
-        # 190 MB and seconds of start-up to a worker that never acts (/usr/bin/time python -c "import torch").
-        from services.learner import actors, hierarchy
-
         env_cls = worlds.env_class(req.world)
         if env_cls is None:
             raise ServiceError("validation", f"world {req.world!r} has no environment for policy rollouts")
         if req.trajectory.positions or req.demonstration or req.render:
             raise ServiceError("validation", "a policy rollout takes no trajectory, demonstration or render")
+        # The learner's networks and actor loop act here. Imported on the first policy rollout that passed the checks
+        # above: torch adds about 190 MB and seconds of start-up to a worker that never acts
+        # (/usr/bin/time python -c "import torch").
+        from services.learner import actors, hierarchy
         params = self._params(w, req.params)
         key = (req.world, req.policy.observation, params)
         env = self._envs.get(key)
@@ -322,13 +327,13 @@ class SimulatorService(Service):
         return r
 
     def _on_reset(self, req: sim_pb2.ResetRequest, ctx: QueryContext) -> sim_pb2.StepResult:
-        w = self.world(req.world)
+        w = self.world(req.world, interactive=True)
         params = self._params(w, req.params)
         with self._physics_turn(ctx):
             try:
                 s = w.reset(int(req.seed), params)
             except PhysicsDiverged as exc:
-                self._worlds.pop(req.world, None)
+                self._interactive_worlds.pop(req.world, None)
                 raise ServiceError("diverged", str(exc)) from None
             except ValueError as exc:
                 raise ServiceError("validation", str(exc)) from None
@@ -340,14 +345,14 @@ class SimulatorService(Service):
             if self._interactive is None:
                 raise ServiceError("state", "no interactive episode: send reset first")
             name, s = self._interactive
-            w = self.world(name)
+            w = self.world(name, interactive=True)
             try:
                 action = w.spec(w.params).actions.check(list(req.action))
                 s = w.step(s, action)
             except PhysicsDiverged as exc:
                 self.diverged += 1
                 self._interactive = None
-                self._worlds.pop(name, None)
+                self._interactive_worlds.pop(name, None)
                 raise ServiceError("diverged", f"{exc}; episode ended, send reset") from None
             except ValueError as exc:
                 raise ServiceError("validation", str(exc)) from None

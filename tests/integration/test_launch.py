@@ -7,6 +7,7 @@ import time
 import sys
 
 import psutil
+import pytest
 from mcap.reader import make_reader
 
 from common import keys, messages
@@ -112,3 +113,24 @@ def test_second_host_joins_with_connect(tmp_path):
         topics = {c.topic for _, c, _ in make_reader(f).iter_messages()}
     assert keys.stream("synth", "synth-remote", keys.Topic.CAMERA_DEPTH) in topics
     assert not any(t.startswith(keys.stream("synth", "synth-0", "x")[:-1]) for t in topics)
+
+
+@pytest.mark.parametrize(
+    "body,fragment",
+    [
+        ('[system]\nduration_s = "soon"\n[services.synth]\n', "system.duration_s: expected a number, got 'soon'"),  # wrong type
+        ("[services.synth]\nreplica = 2\n", "services.synth.replica: unknown field"),  # unknown key
+        ("[system]\nname = \"empty\"\n", "names no service"),  # the services missing
+        ("[services.nosuch]\n", "services.nosuch: unknown service"),
+        # a service's own config: the child names the field, the launcher adds nothing and exits as the child did
+        ('[services.synth.config]\nrate_hz = "fast"\n', "services.synth.config.rate_hz: expected a number, got 'fast'"),
+        ("[services.synth.config]\nrate = 5.0\n", "services.synth.config.rate: unknown field"),
+    ],
+)
+def test_a_bad_system_file_is_one_clear_line_and_exit_2(tmp_path, body, fragment):
+    path = tmp_path / "bad.toml"
+    path.write_text(f'[router]\nlisten = ["tcp/127.0.0.1:{free_port()}"]\n{body}')
+    r = subprocess.run([sys.executable, "-m", "deploy.cli", "launch", str(path), "--table", "False"], capture_output=True,
+                       text=True, timeout=120)
+    lines = [line for line in (r.stdout + r.stderr).splitlines() if line.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and fragment in lines[0], r.stdout + r.stderr

@@ -149,6 +149,7 @@ def test_check_limits_reports_fast_joints_and_saturated_servos(walk):
     ({"step_width": 0.01}, "step_width"), ({"swing_height": -0.01}, "swing_height"), ({"turn": 2.0}, "turn"),
     ({"method": "mpc"}, "method"), ({"swing": "spline"}, "swing"), ({"preview_s": 0.0}, "preview_s"),
     ({"footsteps": np.zeros((3, 3))}, "footsteps"),
+    ({"period": 10.0, "dt": 1e-5, "preview_s": 1.0}, "samples"),  # found by tests/fuzz.py: minutes of planning
 ])
 def test_bad_input_raises_value_error_naming_it(change, name):
     with pytest.raises(ValueError, match=name):

@@ -102,6 +102,17 @@ def test_bad_inputs_are_counted_by_cause_logged_once_and_service_keeps_serving(s
     assert st.errors == 8 and st.error_counts["decode"] == 3 and "size" in st.last_error
 
 
+def test_a_storm_of_rejections_on_ever_new_keys_logs_a_bounded_number_of_lines(svc, caplog):
+    from common.service import MAX_LOGGED_CAUSES
+
+    caplog.set_level(logging.WARNING)
+    for i in range(MAX_LOGGED_CAUSES + 200):
+        svc.record_error("decode", f"valet/src/src-{i}/scalars", "x" * 10_000)
+    assert svc.errors == {"decode": MAX_LOGGED_CAUSES + 200}
+    assert len(caplog.records) == MAX_LOGGED_CAUSES + 1 and "counted in status only" in caplog.records[-1].getMessage()
+    assert len(svc.status().last_error) < 400  # a reason quoting what the sender sent is cut
+
+
 def test_queries_reply_ok_or_error_never_silence(svc):
     key = keys.queryable("echo", "echo-0", "double")
     ok = call(svc.bus, key, core_pb2.Scalars(values={"a": 2.0}), core_pb2.Scalars, timeout_s=5)

@@ -164,6 +164,15 @@ def test_interactive_reset_and_step(sim):
     assert [o.name for o in spec.observations] == ["ctrl", "x"] and spec.control_dt_ns == 20_000_000 and spec.demonstration
 
 
+def test_a_rollout_between_two_steps_leaves_the_interactive_episode_its_world(sim):
+    """Found by tests/fuzz.py: a reset without cloth, a rollout with it, then a step indexed the cloth's model."""
+    q = lambda topic, req, cls: call(sim.bus, keys.queryable("simulator", "sim-0", topic), req, cls, timeout_s=5)[0]  # noqa: E731
+    q(keys.Topic.RESET, sim_pb2.ResetRequest(world="fake", params={"gain": 0.5}), sim_pb2.StepResult)
+    assert rollout(sim, trajectory=traj([[1, 1]]), params={"gain": 3.0}).rewards[0] == -18.0
+    r = q(keys.Topic.STEP, sim_pb2.StepRequest(action=[2, 2]), sim_pb2.StepResult)
+    assert list(r.observations["x"].values) == [1.0, 1.0]  # the episode's gain 0.5, not the rollout's 3
+
+
 def test_params_from_map_nested_fields():
     from services.simulator.dressing.params import DressingParams
 

@@ -27,6 +27,12 @@ class RewardWeights:
     """-(squared change of the joint targets since the last step, rad^2)"""
 
 
+MIN_TIMESTEP_S = 5e-4
+"""smallest physics timestep, seconds (a quarter of the default: a 5 s settle is then 10,000 steps)"""
+MAX_CONTROL_DT_S = 0.1
+"""longest control period, seconds (200 substeps at the smallest timestep)"""
+
+
 @dataclasses.dataclass(frozen=True)
 class DressingParams:
     """Everything a dressing episode depends on; same params and seed give the same episode."""
@@ -79,7 +85,9 @@ class DressingParams:
         need(0.0 <= self.head_inclination_deg <= 60.0, "head_inclination_deg", "must lie in [0, 60] degrees")
         need(55.0 <= self.shoulder_inclination_deg <= 90.0, "shoulder_inclination_deg", "must lie in [55, 90] degrees")
         need(0.015 <= self.cloth_spacing_m <= 0.08, "cloth_spacing_m", "must lie in [0.015, 0.08] metres")
-        need(0.0 < self.timestep_s <= 0.01, "timestep_s", "must lie in (0, 0.01] seconds")
+        # Bounded below and control_dt_s above so that a request cannot ask for hours of physics in one reset or
+        # control step (settle_s / timestep_s steps in `reset`, substeps a step): a step checks its query, a substep not.
+        need(MIN_TIMESTEP_S <= self.timestep_s <= 0.01, "timestep_s", f"must lie in [{MIN_TIMESTEP_S}, 0.01] seconds")
         need(self.cloth_solref_s >= 2 * self.timestep_s, "cloth_solref_s", "must be >= 2 timesteps")
         ratio = self.control_dt_s / self.timestep_s if self.timestep_s > 0 else 0.0
         need(
@@ -87,6 +95,7 @@ class DressingParams:
             "control_dt_s",
             f"must be a positive multiple of timestep_s = {self.timestep_s}",
         )
+        need(self.control_dt_s <= MAX_CONTROL_DT_S, "control_dt_s", f"must be at most {MAX_CONTROL_DT_S} seconds")
         need(self.episode_s > 0 and math.isfinite(self.episode_s), "episode_s", "must be > 0 seconds")
         need(0.0 <= self.settle_s <= 5.0, "settle_s", "must lie in [0, 5] seconds")
         need(self.depth_noise_m >= 0.0, "depth_noise_m", "must be >= 0 metres")

@@ -92,7 +92,8 @@ class WalkingParams:
                 need(isinstance(v, bool), f.name, "must be a bool")
             else:
                 need(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v), f.name, "must be a finite number")
-        need(0.0 < self.timestep_s <= 0.005, "timestep_s", "must lie in (0, 0.005] seconds")
+        # bounded below: a request must not ask for hours of physics (settle_s / timestep_s steps in `reset`)
+        need(1e-4 <= self.timestep_s <= 0.005, "timestep_s", "must lie in [0.0001, 0.005] seconds")
         ratio = self.control_dt_s / self.timestep_s
         need(self.control_dt_s > 0 and abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1, "control_dt_s",
              f"must be a positive multiple of timestep_s = {self.timestep_s}")
