@@ -104,6 +104,10 @@ def zenoh_config(t: TransportConfig) -> zenoh.Config:
     # Lease and keep-alive: 4 keep-alives per lease (Zenoh's default ratio) detect a hung peer in ~lease.
     _insert(conf, "transport/link/tx/lease", int(t.lease_ms))
     _insert(conf, "transport/link/tx/keep_alive", 4)
+    # A blocking put or query to a peer whose link is dead waits for queue space at most a lease, then its link
+    # closes: with Zenoh's default (5 s) a worker whose host's cable was pulled stayed alive (its liveliness
+    # token) for about 12 s, not the lease (tests/integration/test_hosts.py, -m slow).
+    _insert(conf, "transport/link/tx/queue/congestion_control/block/wait_before_close", int(t.lease_ms) * 1000)
     # Every sample gets a Zenoh timestamp: the logger records it as log time.
     _insert(conf, "timestamping/enabled", True)
     if t.credentials is not None:

@@ -105,6 +105,15 @@ def stop_process(proc: subprocess.Popen, timeout: float = 60.0) -> int:
     return proc.wait(timeout=timeout)
 
 
+def stop_or_kill(proc: subprocess.Popen, timeout: float = 30.0) -> int:
+    """SIGINT, then SIGKILL if it outlives ``timeout`` (clean-up: never raises for a slow stop)."""
+    try:
+        return stop_process(proc, timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.wait()
+
+
 @pytest.fixture
 def router():
     """A Zenoh router in this process on a free loopback port; yields (session, endpoint)."""

@@ -5,7 +5,6 @@ credentials; sessions of this test, each with a role's user (or none), try what 
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 from contextlib import contextmanager
@@ -20,7 +19,7 @@ from common.messages import core_pb2, sim_pb2
 from common.queries import call
 from common.transport import TransportConfig, loopback, open_session
 from deploy.security import keystore
-from tests.integration.conftest import REPO, free_port, wait_alive, wait_until
+from tests.integration.conftest import REPO, free_port, stop_or_kill, wait_alive, wait_until
 
 WORKER = "sim-0"
 ROLLOUT = keys.queryable("simulator", WORKER, keys.Topic.ROLLOUT)
@@ -48,12 +47,7 @@ def _launched(tmp: Path, *, tls: bool = False):
             wait_alive(s, "simulator", WORKER, timeout=60, proc=proc)
         yield endpoint
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        stop_or_kill(proc)
 
 
 @pytest.fixture(scope="module")
