@@ -17,6 +17,7 @@ import time
 from dataclasses import dataclass, field
 
 import tyro
+import zenoh
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -124,7 +125,12 @@ def follow(args: TrainArgs, console: Console) -> int:
                         f"best {p.best_so_far:.3f}, iteration mean {p.reward_mean:.3f}, {p.rollouts_per_s:.1f} rollouts/s"))
                 if done:
                     break
-                st = call(bus, status_key, learner_pb2.LearnerStatusRequest(), learner_pb2.LearnerStatus, timeout_s=10.0)[0]
+                try:
+                    st = call(bus, status_key, learner_pb2.LearnerStatusRequest(), learner_pb2.LearnerStatus, timeout_s=10.0)[0]
+                except ServiceError as exc:  # a status answer lost (a router busy after a host dropped): ask again
+                    if exc.code != "timeout":
+                        raise
+                    continue
                 if st.run == reply.run and st.state in ("failed", "stopped"):
                     console.print(f"[red]run {reply.run} {st.state}: {st.error}[/red]")
                     return 1
@@ -151,6 +157,9 @@ def main(argv: list[str] | None = None) -> int:
     except TransportError as exc:
         print(f"valet train: {exc}", file=sys.stderr)
         return 2
+    except zenoh.ZError as exc:  # no router at --connect, or it refused these credentials
+        print(f"valet train: cannot open zenoh session: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("valet train: interrupted (the run goes on)", file=sys.stderr)
         return 1

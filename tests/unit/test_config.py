@@ -139,6 +139,13 @@ def test_replay_takes_the_common_transport_flags_and_fails_with_one_line(tmp_pat
     assert r.returncode == 2 and r.stderr.strip().splitlines() == ["valet replay: --cfg expects KEY:VALUE, got 'no-colon'"]
 
 
+def test_train_without_a_router_fails_with_one_line():
+    r = subprocess.run([sys.executable, "-m", "deploy.cli", "train", "--mode", "client", "--connect", "tcp/127.0.0.1:1"],
+                       capture_output=True, text=True, timeout=60)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 1 and len(lines) == 1 and lines[0].startswith("valet train: cannot open zenoh session:"), r.stderr
+
+
 def test_a_fixed_length_tuple_field_is_read_element_by_element():
     from dataclasses import dataclass
 
