@@ -184,9 +184,11 @@ def table(results: list[dict], dagger: list[dict], subgoals: tuple[str, ...]) ->
         hit = [x for x in reach if x[0] is not None]
         sub = np.asarray([np.mean(np.asarray(r["subgoals"][-WINDOW:], dtype=np.float64), axis=0) for r in rs])
         subs = [_ms(sub[:, g].tolist()) for g in range(len(subgoals))]
-        labels = _ms([r["labels"][-1] for r in rs], "{:.0f}") if m.startswith("hg-") else "none"
+        hg = m.startswith("hg-")
+        labels = _ms([r["labels"][-1] for r in rs], "{:.0f}") if hg else "none"
+        labels_hit = _ms([h[1] for h in hit], "{:.0f}") if hg else "none"
         rows.append(f"| {m} | {len(rs)} | {_ms(succ)} | {_ms(ret)} | {labels} | {len(hit)}/{len(rs)} | "
-                    f"{_ms([h[0] for h in hit], '{:.0f}')} | {_ms([h[1] for h in hit], '{:.0f}')} | " + " | ".join(subs) + " |")
+                    f"{_ms([h[0] for h in hit], '{:.0f}')} | {labels_hit} | " + " | ".join(subs) + " |")
     if dagger:
         reached = [d for d in dagger if d["success_rate"] and d["success_rate"][-1] >= TARGET]
         rows.append(f"| flat DAgger (low-level labels, every visited state) | {len(dagger)} | last evaluation: "
