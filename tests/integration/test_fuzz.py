@@ -75,21 +75,20 @@ def _check(session, proc, out: list[str], services: dict[str, str], report: fuzz
     assert len(out) < 1500, f"{len(out)} lines logged: the log must stay bounded under a storm"
 
 
-def test_hostile_input_crashes_nothing_and_every_rejection_is_counted(fuzzed_system):
+def _fuzz_and_check(fuzzed_system, *, messages: int, seed: int, burst: int, huge: int) -> None:
     session, proc, out, services = fuzzed_system
     children = _children(proc)
-    report = fuzz.run(session, messages_total=400, seed=1, burst=100, huge=2)
+    report = fuzz.run(session, messages_total=messages, seed=seed, burst=burst, huge=huge)
     print(report.summary())
-    assert report.messages == 400
+    assert report.messages == messages
     _check(session, proc, out, services, report, children)
+
+
+def test_hostile_input_crashes_nothing_and_every_rejection_is_counted(fuzzed_system):
+    _fuzz_and_check(fuzzed_system, messages=400, seed=1, burst=100, huge=2)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("fuzzed_system", [True], indirect=True, ids=["with-gait"])
 def test_ten_thousand_hostile_messages(fuzzed_system):
-    session, proc, out, services = fuzzed_system
-    children = _children(proc)
-    report = fuzz.run(session, messages_total=10_000, seed=2, burst=500, huge=16)
-    print(report.summary())
-    assert report.messages == 10_000
-    _check(session, proc, out, services, report, children)
+    _fuzz_and_check(fuzzed_system, messages=10_000, seed=2, burst=500, huge=16)
