@@ -29,6 +29,8 @@ except ImportError:  # run from a checkout without the editable install
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from services.learner import actors, hierarchy
 
+import report
+
 from common import keys
 from common.messages import convert, sim_pb2
 from common.queries import call
@@ -109,9 +111,16 @@ def main() -> int:
     n = next(iter(steps.values()))
     base = statistics.median(times["step-wise over the wire"])
     print(f"\nrooms episode of {n} steps, {a.rounds} rounds (steps/s: median [min, max]; ratio: median time of step-wise / case)")
+    shown = {}
     for name, ts in times.items():
         rates = [n / t for t in ts]
-        print(f"  {name:28s} {statistics.median(rates):10,.0f} [{min(rates):,.0f}, {max(rates):,.0f}]  x{base / statistics.median(ts):.1f}")
+        median, span = f"{statistics.median(rates):,.0f}", f"[{min(rates):,.0f}, {max(rates):,.0f}]"
+        ratio = f"x{base / statistics.median(ts):.1f}"
+        shown[name] = (f"{median} {span}", ratio)
+        print(f"  {name:28s} {median:>10} {span}  {ratio}")
+    wire, _ = shown.pop("step-wise over the wire")
+    report.emit("actors", [report.Row(f"{n}-step rooms episode, {name} vs stepped over the wire, steps/s", rate, wire, ratio,
+                                      "", None) for name, (rate, ratio) in shown.items()])
     return 0
 
 

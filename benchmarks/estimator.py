@@ -39,6 +39,7 @@ import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import report  # noqa: E402
 from benchmarks.mrd_peer import fit_mrd  # noqa: E402
 from services.estimator import dataset, record  # noqa: E402
 from services.estimator.model import SharedGPLVM, SharedGPLVMConfig, Tracker  # noqa: E402
@@ -133,16 +134,31 @@ def main() -> int:
             times[m].append(statistics.median(per))
 
     fit_ratio = [a / b for a, b in zip(fits["ours"], fits["mrd"])]
+    met = {"training": max(fit_ratio) <= 1.0, "rms": err["temporal"] < err["mrd"],
+           "temporal": max(times["temporal"]) < GOAL_MS, "map": max(times["map"]) < GOAL_MS}
     print()
     print("| | ours | GPy 1.15 MRD | goal | |")
     print("|---|---|---|---|---|")
     print(f"| training, s (median of {train_rounds}, range) | {fmt(fits['ours'], 1)} | {fmt(fits['mrd'], 1)} | ours <= MRD "
-          f"| {'met' if max(fit_ratio) <= 1.0 else 'not met'} (ratio {fmt(fit_ratio)}) |")
+          f"| {'met' if met['training'] else 'not met'} (ratio {fmt(fit_ratio)}) |")
     print(f"| test RMS, topology coordinates | temporal {err['temporal']:.3f}, MAP {err['map']:.3f} | {err['mrd']:.3f} | ours < MRD "
-          f"| {'met' if err['temporal'] < err['mrd'] else 'not met'} (temporal) |")
+          f"| {'met' if met['rms'] else 'not met'} (temporal) |")
     print(f"| inference, ms a frame (median of {rounds}, range) | temporal {fmt(times['temporal'])}, MAP {fmt(times['map'])} "
-          f"| {fmt(times['mrd'], 1)} | < {GOAL_MS:g} ms | temporal {'met' if max(times['temporal']) < GOAL_MS else 'not met'}, "
-          f"MAP {'met' if max(times['map']) < GOAL_MS else 'not met'} |")
+          f"| {fmt(times['mrd'], 1)} | < {GOAL_MS:g} ms | temporal {'met' if met['temporal'] else 'not met'}, "
+          f"MAP {'met' if met['map'] else 'not met'} |")
+    mrd_ms = statistics.median(times["mrd"])
+    report.emit("estimator", [
+        report.Row(f"training vs GPy's MRD, s (median of {train_rounds})", fmt(fits["ours"], 1), fmt(fits["mrd"], 1), fmt(fit_ratio),
+                   "ours <= MRD", met["training"]),
+        report.Row("test RMS vs GPy's MRD, topology coordinates: temporal", f"{err['temporal']:.3f}", f"{err['mrd']:.3f}",
+                   report.ratio(err["temporal"], err["mrd"]), "ours < MRD", met["rms"]),
+        report.Row("test RMS vs GPy's MRD, topology coordinates: MAP", f"{err['map']:.3f}", f"{err['mrd']:.3f}",
+                   report.ratio(err["map"], err["mrd"]), "", None),
+        report.Row(f"inference vs GPy's MRD, ms a frame (median of {rounds}): temporal", fmt(times["temporal"]), fmt(times["mrd"], 1),
+                   report.ratio(statistics.median(times["temporal"]), mrd_ms), f"< {GOAL_MS:g} ms", met["temporal"]),
+        report.Row(f"inference vs GPy's MRD, ms a frame (median of {rounds}): MAP", fmt(times["map"]), fmt(times["mrd"], 1),
+                   report.ratio(statistics.median(times["map"]), mrd_ms), f"< {GOAL_MS:g} ms", met["map"]),
+    ])
     return 0
 
 

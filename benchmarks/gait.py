@@ -34,6 +34,8 @@ except ImportError:  # run from a checkout without the editable install
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from services.gait import lipm, planner, preview, support, swing
 
+import report
+
 WALK = dict(steps=12, step_length=0.05, step_width=0.074, period=0.5, com_height=0.21, double_support=0.2,
             swing_height=0.03, dt=0.005, method="preview")
 G = 9.81
@@ -253,12 +255,13 @@ def main() -> None:
         print(f"{name:40s} {v}")
     # tracking RMS vs preview horizon (same walk, same mid-single-support mask)
     print(f"\n{'preview s':>10s} {'ours RMS mm':>12s} {'Kajita 2003 RMS mm':>19s}")
-    rms_ours = {}
+    rms_ours, rms_kajita = {}, {}
     for ps in (0.4, 0.6, 0.8, 1.2):
         ours = planner.plan_walk(**{**WALK, "preview_s": ps}, with_joints=False)
         rms_ours[ps] = mid_single_rms(ours.t, ours.zmp, ours.zmp_ref, ours.support, 0.005)
         _, bz, bref, _ = baseline_plan(preview_s=ps)
         rms_base = mid_single_rms(ours.t, bz, bref, ours.support, 0.005)
+        rms_kajita[ps] = rms_base
         print(f"{ps:10.1f} {rms_ours[ps]:12.3f} {rms_base:19.3f}")
     # feasibility at 1 ms
     fine = planner.plan_walk(**{**WALK, "dt": 0.001}, with_joints=False)
@@ -283,16 +286,31 @@ def main() -> None:
     print(f"\n{'goal':42s} {'measured':55s} result")
     for g, m, ok in goals:
         print(f"{g:42s} {m:55s} {'PASS' if ok else 'FAIL'}")
+    shown = dict(rows)
+    baseline_ms = float(np.median(times["plan, trajectory (baseline loops)"]))
+    report_rows = [
+        report.Row("12-support trajectory plan vs plain-loop Kajita 2003, ms", goals[0][1], shown["plan, trajectory (baseline loops)"],
+                   report.ratio(traj_ms, baseline_ms), "<= 3 ms", goals[0][2]),
+        report.Row("replan from a measured state, ms", shown["replan (ours)"], "", "", "p99 <= 2 ms", goals[1][2]),
+    ]
+    for ps, rms in rms_ours.items():
+        goal, met = ("<= 2 mm", goals[2][2]) if ps == 1.2 else ("", None)
+        report_rows.append(report.Row(f"mid-single-support ZMP tracking RMS at a {ps:g} s preview vs Kajita 2003, mm", f"{rms:.3f}",
+                                      f"{rms_kajita[ps]:.3f}", report.ratio(rms, rms_kajita[ps]), goal, met))
+    report_rows.append(report.Row("ZMP inside the support polygon shrunk by 5 mm, share of 1 ms samples: reference, cart-table, "
+                                  "turning walk vs Kajita 2003's cart-table", f"{share_ref:.4f}, {share_zmp:.4f}, {share_turn:.4f}",
+                                  f"{share_base:.4f}", "", "100 %", goals[3][2]))
     if args.stages:
         print_stages()
     if args.physics:
-        print_physics(args.physics_rounds)
+        report_rows.append(print_physics(args.physics_rounds))
+    report.emit("gait", report_rows)
 
 
-def print_physics(rounds: int) -> None:
+def print_physics(rounds: int) -> report.Row:
     """The walking world (run_rollout of a planned 20-step walk: the stabiliser, sensors, observations) against a raw
     mujoco.mj_step loop on the world's own model from the same start state with the plan's rows as controls, in
-    rounds that alternate their order; medians of the rounds with their ranges."""
+    rounds that alternate their order; medians of the rounds with their ranges. Returns the comparison as a table row."""
     import copy
 
     import mujoco
@@ -332,8 +350,10 @@ def print_physics(rounds: int) -> None:
     for name, v in (("raw mujoco.mj_step loop", t_raw), ("run_rollout (the walking world)", t_world)):
         m = float(np.median(v))
         print(f"{name:40s} {med(v):24s} {n_phys / m:16,.0f} {sim_s / m:16.1f}x")
-    print(f"the world against raw: x{np.median(ratio):.2f} [{min(ratio):.2f}, {max(ratio):.2f}] (the stabiliser, the "
-          f"sensors and the observations each control step)")
+    against = f"x{np.median(ratio):.2f} [{min(ratio):.2f}, {max(ratio):.2f}]"
+    print(f"the world against raw: {against} (the stabiliser, the sensors and the observations each control step)")
+    return report.Row("walking world on a planned 20-step walk: run_rollout vs a raw mj_step loop, s", med(t_world), med(t_raw),
+                      against, "", None)
 
 
 if __name__ == "__main__":

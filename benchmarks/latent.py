@@ -40,6 +40,8 @@ import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import report  # noqa: E402
+
 from services.learner.latent import GPLVM, PCA, BayesianGPLVM, reconstruction_rms  # noqa: E402
 
 Q = 3
@@ -154,23 +156,41 @@ def main() -> int:
 
     speedup = [g / o for o, g in zip(fit_s["ours"], fit_s["gpy"])]
     gap = [(g - o) / abs(g) for o, g in zip(elbo["ours"], elbo["gpy"])]  # > 0: ours lower
+    met = {"fit": min(speedup) >= GOAL_FIT_RATIO, "elbo": max(gap) <= GOAL_ELBO, "encode": max(enc_ms["ours"]) <= GOAL_ENCODE_MS}
+    elbo_gap = f"{fmt([-100 * x for x in gap], 2)}%"
     print()
     print(f"| Q = {Q}, N = {len(Y)}, D = {Y.shape[1]}, {INDUCING} inducing | ours | GPy 1.15 BayesianGPLVM | goal | |")
     print("|---|---|---|---|---|")
     print(f"| fit, s (median of {rounds}, range) | {fmt(fit_s['ours'], 1)} | {fmt(fit_s['gpy'], 1)} "
-          f"| ours >= {GOAL_FIT_RATIO:g}x faster | {'met' if min(speedup) >= GOAL_FIT_RATIO else 'not met'} ({fmt(speedup, 1)}x) |")
+          f"| ours >= {GOAL_FIT_RATIO:g}x faster | {'met' if met['fit'] else 'not met'} ({fmt(speedup, 1)}x) |")
     print(f"| bound evaluations | {fmt(evals['ours'], 0)} | {fmt(evals['gpy'], 0)} | | |")
     print(f"| ELBO reached, nats | {fmt(elbo['ours'], 1)} | {fmt(elbo['gpy'], 1)} | ours within {100 * GOAL_ELBO:g}% "
-          f"| {'met' if max(gap) <= GOAL_ELBO else 'not met'} (ours - GPy: {fmt([-100 * x for x in gap], 2)}%) |")
+          f"| {'met' if met['elbo'] else 'not met'} (ours - GPy: {elbo_gap}) |")
     print(f"| held-out reconstruction RMS, rad ({len(frames)} frames) | {fmt(rms['ours'], 4)} | {fmt(rms['gpy'], 4)} | "
           f"(noise {NOISE:g}) | |")
     print(f"| encode + decode a new point, ms (median a round) | {fmt(enc_ms['ours'])} | {fmt(enc_ms['gpy'], 0)} "
-          f"| <= {GOAL_ENCODE_MS:g} ms | {'met' if max(enc_ms['ours']) <= GOAL_ENCODE_MS else 'not met'} |")
+          f"| <= {GOAL_ENCODE_MS:g} ms | {'met' if met['encode'] else 'not met'} |")
     print()
     print(f"| latent space (ours, Q = {Q}) | fit, s | training RMS, rad | held-out RMS, rad ({len(Y_test)} frames) |")
     print("|---|---|---|---|")
     for name, seconds, train, test in seed_rows:
         print(f"| {name} | {seconds:.1f} | {train:.4f} | {test:.4f} |")
+
+    def median_ratio(values: dict[str, list[float]]) -> str:
+        return report.ratio(statistics.median(values["ours"]), statistics.median(values["gpy"]))
+
+    report.emit("latent", [
+        report.Row(f"Bayesian GP-LVM fit vs GPy's, s (median of {rounds})", fmt(fit_s["ours"], 1), fmt(fit_s["gpy"], 1),
+                   f"{fmt(speedup, 1)}x faster", f"ours >= {GOAL_FIT_RATIO:g}x faster", met["fit"]),
+        report.Row("bound evaluations of the fit vs GPy's", fmt(evals["ours"], 0), fmt(evals["gpy"], 0), median_ratio(evals),
+                   "", None),
+        report.Row("ELBO reached vs GPy's, nats", fmt(elbo["ours"], 1), fmt(elbo["gpy"], 1), f"ours - GPy: {elbo_gap}",
+                   f"ours within {100 * GOAL_ELBO:g}%", met["elbo"]),
+        report.Row(f"held-out reconstruction RMS vs GPy's, rad ({len(frames)} frames)", fmt(rms["ours"], 4), fmt(rms["gpy"], 4),
+                   median_ratio(rms), "", None),
+        report.Row("encode + decode a new point vs GPy's, ms (median a round)", fmt(enc_ms["ours"]), fmt(enc_ms["gpy"], 0),
+                   median_ratio(enc_ms), f"<= {GOAL_ENCODE_MS:g} ms", met["encode"]),
+    ])
     return 0
 
 

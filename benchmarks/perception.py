@@ -31,6 +31,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import report  # noqa: E402
+
 from common import messages  # noqa: E402
 from common.messages import convert, perception_pb2  # noqa: E402
 from services.perception import descriptors  # noqa: E402
@@ -43,6 +45,8 @@ PCL_OF = {"outlier_removal": "sor", "voxel_grid": "voxel", "normals_vfh": "vfh",
 PCL_HERE_MS = {"outlier_removal": 2.5, "voxel_grid": 0.03, "normals_vfh": 2.7, "esf": 8.1}
 """PCL 1.13 on 1,500 points as the issue quotes it (another machine): printed beside ours for reference"""
 FRAME_GOAL_MS = 15.0
+STAGE_NAMES = {"outlier_removal": "statistical outlier removal", "voxel_grid": "voxel grid", "normals_vfh": "normals + VFH",
+               "esf": "ESF"}
 
 
 def stage_inputs(frame, params: PipelineParams) -> dict[str, np.ndarray]:
@@ -163,21 +167,29 @@ def main() -> int:
     print()
     print("| stage | ours, ms | PCL 1.13 here, ms | ours / PCL | goal (<= PCL) | PCL in the issue, ms |")
     print("|---|---|---|---|---|---|")
+    report_rows = []
     for s in STAGES:
         o, q = per_round[f"ours/{s}"], per_round[f"pcl/{s}"]
         ratios = [a / b for a, b in zip(o, q)]
         verdict = "met" if max(ratios) <= 1.0 else ("not met" if min(ratios) > 1.0 else "not yet shown (range spans 1)")
         print(f"| {s} | {fmt(o)} | {fmt(q)} | {fmt(ratios)} | {verdict} | {PCL_HERE_MS[s]} |")
+        report_rows.append(report.Row(f"{STAGE_NAMES[s]} vs PCL 1.13, ms", fmt(o).strip(), fmt(q).strip(), fmt(ratios).strip(),
+                                      "<= PCL", verdict == "met"))
     for s in ("backproject", "camshift", "mask_deproject", "zero_mean"):
         print(f"| {s} (OpenCV, numpy) | {fmt(per_round[f'pipeline/{s}'])} | - | - | - | - |")
     fr = per_round["frame"]
     verdict = "met" if max(fr) < FRAME_GOAL_MS else ("not met" if min(fr) >= FRAME_GOAL_MS else "not yet shown (range spans it)")
     print(f"| Pipeline.process total | {fmt(per_round['pipeline'])} | - | - | - | - |")
     print(f"| frame in to features out | {fmt(fr)} | - | - | < {FRAME_GOAL_MS:.0f} ms: {verdict} | - |")
+    report_rows.append(report.Row("frame in to features out, ms", fmt(fr).strip(), "", "", f"< {FRAME_GOAL_MS:.0f} ms",
+                                  verdict == "met"))
     pcl_total = [sum(per_round[f"pcl/{s}"][r] for s in STAGES) for r in range(rounds)]
     ours_total = [sum(per_round[f"ours/{s}"][r] for s in STAGES) for r in range(rounds)]
-    print(f"| cloud stages, sum | {fmt(ours_total)} | {fmt(pcl_total)} | "
-          f"{fmt([a / b for a, b in zip(ours_total, pcl_total)])} | - | 13.3 |")
+    total_ratio = fmt([a / b for a, b in zip(ours_total, pcl_total)])
+    print(f"| cloud stages, sum | {fmt(ours_total)} | {fmt(pcl_total)} | {total_ratio} | - | 13.3 |")
+    report_rows.append(report.Row("cloud stages, sum vs PCL 1.13, ms", fmt(ours_total).strip(), fmt(pcl_total).strip(),
+                                  total_ratio.strip(), "", None))
+    report.emit("perception", report_rows)
     return 0
 
 

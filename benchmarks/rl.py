@@ -45,9 +45,14 @@ import torch  # noqa: E402
 from torch import nn  # noqa: E402
 from torch.nn import functional as F  # noqa: E402
 
+import report  # noqa: E402
 from services.learner import rl  # noqa: E402
 
 torch.set_num_threads(1)
+
+CASE_NAMES = {"dqn": "DQN, CleanRL's schedule and network", "dqn_zoo": "DQN, the default config (rl-baselines3-zoo's)",
+              "drqn": "DRQN, the default config"}
+CARTPOLE_GOAL = 475
 
 
 # --------------------------------------------------------------------------------------------------
@@ -296,15 +301,26 @@ def throughput(rounds: int, warmup: int, steps: int) -> None:
             rates[n].append(cases[n]())
         print(f"round {r + 1}: " + "  ".join(f"{n} {rates[n][-1]:.0f}" for n in names), flush=True)
     goals = {"dqn": 2000, "dqn_zoo": 2000, "drqn": 500}
+
+    def spread(v: list[float], digits: int) -> tuple[str, str]:
+        return f"{statistics.median(v):.{digits}f}", f"[{min(v):.{digits}f}, {max(v):.{digits}f}]"
+
     print(f"\n{'case':<10}{'steps/s median':>16}  {'[min, max]':<16}{'ours/cleanrl':>13}  {'[min, max]':<14}goal")
+    baseline = " ".join(spread(rates["cleanrl"], 0))
+    report_rows = []
     for n in names:
         v = rates[n]
-        line = f"{n:<10}{statistics.median(v):>16.0f}  [{min(v):.0f}, {max(v):.0f}]".ljust(44)
+        rate, span = spread(v, 0)
+        line = f"{n:<10}{rate:>16}  {span}".ljust(44)
         if n != "cleanrl":
-            ratio = [a / b for a, b in zip(v, rates["cleanrl"])]
-            line += f"{statistics.median(ratio):>11.2f}x  [{min(ratio):.2f}, {max(ratio):.2f}]".ljust(28)
-            line += f">= {goals[n]} steps/s: {'met' if statistics.median(v) >= goals[n] else 'NOT met'}"
+            ratio, ratio_span = spread([a / b for a, b in zip(v, rates["cleanrl"])], 2)
+            met = statistics.median(v) >= goals[n]
+            line += f"{ratio + 'x':>12}  {ratio_span}".ljust(28)
+            line += f">= {goals[n]} steps/s: {'met' if met else 'NOT met'}"
+            report_rows.append(report.Row(f"{CASE_NAMES[n]} vs a CleanRL-style loop, env steps/s", f"{rate} {span}", baseline,
+                                          f"{ratio}x {ratio_span}", f">= {goals[n]:,}", met))
         print(line)
+    report.emit("rl", report_rows)
 
 
 def cartpole(seeds, total_steps: int) -> None:
@@ -319,7 +335,12 @@ def cartpole(seeds, total_steps: int) -> None:
         print(f"seed {s}: greedy return {ev.mean():.1f} (10 episodes, min {ev.min():.0f}) after {total_steps} "
               f"steps; trailing-100 training return {curve.final_mean(100):.1f}; {dt:.0f} s "
               f"({total_steps / dt:.0f} steps/s)", flush=True)
-    print(f"mean over seeds {np.mean(results):.1f}; seeds >= 475: {sum(r >= 475 for r in results)}/{len(results)}")
+    solved = sum(r >= CARTPOLE_GOAL for r in results)
+    summary = f"mean over seeds {np.mean(results):.1f}; seeds >= {CARTPOLE_GOAL}: {solved}/{len(results)}"
+    print(summary)
+    report.emit("rl", [report.Row(f"CartPole-v1 greedy return (mean of 10 episodes) after {total_steps:,} steps", summary, "", "",
+                                  f">= {CARTPOLE_GOAL} each seed at 100k steps",
+                                  solved == len(results) if total_steps >= 100_000 else None)])
 
 
 def main() -> None:

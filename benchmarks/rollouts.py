@@ -44,6 +44,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
+import report  # noqa: E402
 from common import keys  # noqa: E402
 from common.bus import ZenohBus  # noqa: E402
 from common.client import WorkerPool  # noqa: E402
@@ -156,6 +157,15 @@ def main() -> None:
     print(f"| share of the 2-worker run both workers are busy | {spread(busy, '{:.1%}')} |")
     print(f"\n2-worker pool: {st.completed} completed, per worker " +
           ", ".join(f"{w.instance} {w.done}" for w in st.workers.values()) + f", re-sent {st.resent}")
+    report.emit("rollouts", [
+        report.Row(f"{n} dressing rollouts: WorkerPool over 1 worker vs direct calls to it, s", f"{med['pool1']:.2f} s",
+                   f"{med['direct']:.2f} s", spread(overhead), "<= +2%", max(overhead) <= 0.02),
+        report.Row(f"{n} dressing rollouts: WorkerPool over 2 workers vs over 1, rollouts/s", f"{n / med['pool2']:.3f}",
+                   f"{n / med['pool1']:.3f}", spread(speedup, "{:.2f}x"), ">= 1.8x", min(speedup) >= 1.8),
+        report.Row("the pool's overhead beyond direct calls, inside each run (run time / the workers' own - 1)",
+                   spread(inside["pool1"]), spread(inside["direct"]), spread(pool_extra, "{:+.2%}"), "<= +2%",
+                   max(pool_extra) <= 0.02),
+    ])
 
 
 def learner_rounds(pools: dict[str, WorkerPool], rounds: int) -> None:
@@ -225,6 +235,17 @@ def learner_rounds(pools: dict[str, WorkerPool], rounds: int) -> None:
           "it waited on the pool's replies, minus 1: asking, decoding 50 trajectories, building the requests, telling, "
           "the checkpoint):\n")
     print(f"| 1 worker | {spread(inside['1'], '{:+.2%}')} |\n|---|---|\n| 2 workers | {spread(inside['2'], '{:+.2%}')} |")
+    report_rows = []
+    for w, workers, over in (("1", "1 worker", over1), ("2", "2 workers", over2)):
+        report_rows += [
+            report.Row(f"one CEM iteration ({n} rollouts) over {workers}: learner vs the WorkerPool alone, s",
+                       f"{med['learner' + w]:.2f} s", f"{med['pool' + w]:.2f} s", spread(over, "{:+.2%}"), "< +2%", max(over) < 0.02),
+            report.Row(f"the learner's overhead over {workers}, inside each iteration (its time / its wait on the pool - 1)",
+                       spread(inside[w], "{:+.2%}"), "", "", "< +2%", max(inside[w]) < 0.02),
+        ]
+    report_rows.append(report.Row("scaling efficiency of the learner's second worker, rate2 / (2 rate1)", spread(eff, "{:.3f}"),
+                                  "", "", ">= 0.9", min(eff) >= 0.9))
+    report.emit("rollouts", report_rows)
 
 
 if __name__ == "__main__":

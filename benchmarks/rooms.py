@@ -38,6 +38,8 @@ except ImportError:  # run from a checkout without the editable install
     from services.simulator.rooms.env import RoomsWorld
     from services.simulator.rooms.params import RoomsParams
 
+import report  # noqa: E402
+
 ACTIONS = np.random.default_rng(0).integers(0, 7, 20_000).tolist()
 
 
@@ -165,9 +167,17 @@ def main() -> None:
     wall = time.perf_counter() - t0
     print(f"rooms benchmark: {args.rounds} rounds, {wall:.1f} s, steps per second (median [min, max])")
     width = max(len(k) for k in names)
+    shown = {}
     for k in names:
         v = results[k]
-        print(f"  {k:<{width}}  {statistics.median(v):>10,.0f}  [{min(v):,.0f}, {max(v):,.0f}]")
+        median, span = f"{statistics.median(v):,.0f}", f"[{min(v):,.0f}, {max(v):,.0f}]"
+        shown[k] = f"{median} {span}"
+        print(f"  {k:<{width}}  {median:>10}  {span}")
+    base = "baseline: qpos + mj_kinematics, no obs"
+    base_median = statistics.median(results[base])
+    report.emit("rooms", [report.Row(f"{k} vs raw kinematic stepping (qpos + mj_kinematics, no observation), steps/s", shown[k],
+                                     shown[base], report.ratio(statistics.median(results[k]), base_median), "", None)
+                          for k in names if k != base])
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import zenoh  # noqa: E402
 
+import report  # noqa: E402
 from common import keys, messages  # noqa: E402
 from common.bus import ZenohBus, _ZenohSample  # noqa: E402
 from common.messages import core_pb2  # noqa: E402
@@ -30,6 +31,15 @@ from common.service import Service  # noqa: E402
 from common.transport import TransportConfig, open_session  # noqa: E402
 
 N = 200_000
+COMPARED = (
+    ("one received 64 B sample: the Service base's subscriber path vs the raw Zenoh callback, us a call",
+     "Service subscriber path", "raw subscriber callback"),
+    ("one 64 B publish: Output.publish vs serialize + put (the put a no-op), us a call",
+     "Output.publish (put a no-op)", "raw serialize + put (put a no-op)"),
+    ("MuJoCo's warning counters: the array view d.warning.number vs iterating d.warning, us a call",
+     "d.warning.number.copy()", "iterate d.warning (one pass)"),
+)
+"""the rows of ``python -m benchmarks``'s table: (figure, ours, baseline), the last two keys of the costs below"""
 
 
 def per_call_us(fn, n: int = N, repeat: int = 5) -> float:
@@ -110,8 +120,11 @@ def warning_costs() -> dict[str, float]:
 
 def main() -> None:
     print("\n| call | us per call (best of 5) |\n|---|---|")
-    for name, us in {**sample_costs(), **warning_costs()}.items():
+    costs = {**sample_costs(), **warning_costs()}
+    for name, us in costs.items():
         print(f"| {name} | {us:.2f} |")
+    report.emit("sample_path", [report.Row(figure, f"{costs[ours]:.2f}", f"{costs[base]:.2f}", report.ratio(costs[ours], costs[base]),
+                                           "", None) for figure, ours, base in COMPARED])
     os._exit(0)  # the stored sample outlives its session; skip the interpreter's teardown
 
 

@@ -36,6 +36,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import zenoh  # noqa: E402
 
+import report  # noqa: E402
 from common import keys, messages  # noqa: E402
 from common.messages import sim_pb2  # noqa: E402
 from common.testing import free_port  # noqa: E402
@@ -232,6 +233,15 @@ def main() -> None:
     print(f"| worker against raw mj_step, both together (formed within each round) | {pct(both)} (goal <= 5%) |")
     print(f"\n| render 512x424 | frames/s |\n|---|---|\n| depth | {fps_depth:.0f} |\n| RGB | {fps_rgb:.0f} |\n"
           f"| RGB + depth + segmentation (sensor model) | {fps_full:.1f} sets/s |")
+    rollout = f"{args.steps}-step dressing rollout"
+    report.emit("simulator", [
+        report.Row(f"{rollout} in-process (reset + world.step) vs a raw mj_step loop, s", f"{t_inproc:.2f} s", f"{t_raw:.2f} s",
+                   spread(ratio_in), "", None),
+        report.Row(f"{rollout} through a worker (Zenoh query) vs a raw mj_step loop, s", f"{t_service:.2f} s", f"{t_raw:.2f} s",
+                   spread(ratio_sv), "<= +5%", max(ratio_sv) <= 1.05),
+        report.Row("the worker against raw mj_step, overheads inside each round (the world's x the service's)", pct(both), "", "",
+                   "<= 5%", max(both) <= 0.05),
+    ])
 
 
 if __name__ == "__main__":

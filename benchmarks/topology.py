@@ -24,6 +24,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import report  # noqa: E402
+
 from common import topology as tp  # noqa: E402
 
 
@@ -146,6 +148,13 @@ def main() -> None:
     for r in [head, tuple("-" * w for w in widths), *rows]:
         print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip())
     print(f"max |ours - loop| over all compared entries: {err:.1e}")
+    report_rows = []
+    for case, ours, loop, speedup, goal in rows:
+        if loop:
+            bound, _, verdict = goal.partition(": ")  # "< 100 us: yes"
+            report_rows.append(report.Row(f"{case} vs a per-pair numpy loop", ours, loop, f"{speedup} faster", bound,
+                                          verdict == "yes" if bound else None))
+    report.emit("topology", report_rows)
 
 
 if __name__ == "__main__":

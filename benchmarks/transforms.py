@@ -33,6 +33,8 @@ except ImportError:  # run from a checkout without the editable install
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     import common.transforms as tf
 
+import report
+
 
 def best_of(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
     times, out = [], None
@@ -156,19 +158,25 @@ def main(argv: list[str] | None = None) -> int:
     print("-" * len(header))
     t_start = time.perf_counter()
     worst_goal = np.inf
+    report_rows = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # scipy's gimbal-lock warnings on random data
         for name, ours, ref, cmp in rows:
             t_ours, out_ours = best_of(ours, k)
             t_ref, out_ref = best_of(ref, k)
             ratio = t_ref / t_ours
-            if "goal" in name:
+            goal = "goal" in name
+            if goal:
                 worst_goal = min(worst_goal, ratio)
             print(
                 f"{name:38s} {t_ours * 1e3:10.1f} {t_ref * 1e3:11.1f} {ratio:6.2f}x {cmp(out_ours, out_ref):11.2e}"
             )
+            report_rows.append(report.Row(f"{name.removesuffix('  [goal row]')} on {n:,} elements vs scipy, ms", f"{t_ours * 1e3:.1f}",
+                                          f"{t_ref * 1e3:.1f}", f"{ratio:.2f}x faster", ">= 1.0x" if goal else "",
+                                          ratio >= 1.0 if goal else None))
     verdict = "yes" if worst_goal >= 1.0 else "NO"
     print(f"total {time.perf_counter() - t_start:.1f} s; goal rows >= 1.0x scipy: {verdict}")
+    report.emit("transforms", report_rows)
     return 0
 
 

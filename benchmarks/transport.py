@@ -40,6 +40,7 @@ import zenoh  # noqa: E402
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 
+import report  # noqa: E402
 from common import keys, messages  # noqa: E402
 from common.bus import ZenohBus  # noqa: E402
 from common.messages import core_pb2  # noqa: E402
@@ -397,6 +398,17 @@ def main() -> None:
             print(f"| {label} | {r['wall_s']:.1f} | {r['frames']} | {r['small']} | {r['recorded']} / {r['expected']} | "
                   f"{r['expected'] - r['recorded']} | {r['cpu_ms_per_frame']:.2f} ms | {100 * r['cpu_share']:.0f}% | {r['mb']:.0f} |")
         view_table(endpoint, router, n_frames=20 if args.quick else args.view_frames, rounds=2 if args.quick else args.view_rounds)
+        figures = {"pub/sub 64 B": "64 B pub/sub, Service base vs raw zenoh + protobuf, msgs/s",
+                   "pub/sub 1 MiB": "1 MiB pub/sub, Service base vs raw zenoh + protobuf, MB/s",
+                   "query RTT median, inline handler": "query round trip (median), Service inline handler vs a raw queryable, us",
+                   "query RTT median, worker pool": "query round trip (median), Service worker-pool handler vs a raw queryable, us"}
+        report_rows = []
+        for name, _, baseline, service, ratios, goal in rows:
+            bound = float(goal.split()[1])  # ">= 0.8": every round's ratio at least 0.8
+            met = min(ratios) >= bound if goal.startswith(">=") else max(ratios) <= bound
+            span = f" ({min(ratios):.2f}-{max(ratios):.2f})" if len(ratios) > 1 else ""
+            report_rows.append(report.Row(figures[name], service, baseline, f"{statistics.median(ratios):.2f}x{span}", goal, met))
+        report.emit("transport", report_rows)
     finally:
         router.close()
 
