@@ -109,6 +109,9 @@ class Bus(Protocol):
     def flush(self, selector: str, timeout_s: float) -> int:
         """Wait until what was put so far reached every queryable of ``selector`` (a barrier)."""
         ...
+    def routers(self) -> frozenset[str]:
+        """Ids of the routers the session is connected to now (a restarted router has a new one)."""
+        ...
     def close(self) -> None: ...
 
 
@@ -268,6 +271,12 @@ class ZenohBus:
 
     def flush(self, selector: str, timeout_s: float) -> int:
         return flush(self.session, selector, timeout_s)
+
+    def routers(self) -> frozenset[str]:
+        try:
+            return frozenset(str(z) for z in self.session.info.routers_zid())
+        except zenoh.ZError:  # the session is closed
+            return frozenset()
 
     def close(self) -> None:
         if self.owns_session:

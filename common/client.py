@@ -7,6 +7,10 @@ every live worker busy (``per_worker`` requests in flight each) and:
 - re-sends at once, elsewhere, every request of a worker whose token goes (``kill -9``: the
   router notices in milliseconds; a hung worker at its 1 s lease), and every request answered
   ``busy`` or ``shutdown``;
+- re-sends every request in flight when the routers of its session change: a query routed through
+  a router that died, or sent while it was away, was seen never to be answered, nor finished, while
+  the worker's token stayed live over a direct peer link (the launcher restarting the router under a
+  running system, tests/integration/test_faults.py);
 - hands every other error reply (``validation``, ``diverged``, ...) to the caller unchanged, as a
   :class:`~common.errors.ServiceError` on the future;
 - completes every future exactly once: a reply that arrives after its request was re-sent
@@ -43,6 +47,8 @@ BUSY_BACKOFF_S = 0.05
 """a worker that answered busy (or lost a request without answering) gets no work for this long"""
 RATE_WINDOW_S = 10.0
 """throughput is measured over the completions of this window, seconds"""
+ROUTER_CHECK_S = 0.25
+"""while requests are in flight, the dispatcher looks this often at the session's routers"""
 
 
 class PoolFuture(Future, Generic[M]):
@@ -105,7 +111,7 @@ class _Job:
 
 
 class _Attempt:
-    __slots__ = ("job", "worker", "replies", "stale", "pending")
+    __slots__ = ("job", "worker", "replies", "stale", "settled", "pending")
 
     def __init__(self, job: _Job, worker: WorkerStats):
         self.job = job
@@ -113,6 +119,8 @@ class _Attempt:
         self.replies: list[RawReply] = []
         self.stale = False
         """re-sent elsewhere, answered already, or consumed: its replies no longer complete the job"""
+        self.settled = False
+        """its answer (or the query's end) was handled: what comes after is ignored"""
         self.pending: PendingGet | None = None
 
 
@@ -153,6 +161,8 @@ class WorkerPool(Generic[M]):
         self._submitted = self._completed = self._failed = self._resent = self._late = 0
         self._completions: collections.deque[float] = collections.deque()
         self._no_worker_since = time.monotonic()
+        self._routers = bus.routers()
+        self._routers_checked = time.monotonic()
         self._closed = False
         self._thread = threading.Thread(target=self._dispatch_loop, name=f"pool-{service}-{queryable}", daemon=True)
         self._thread.start()
@@ -331,8 +341,30 @@ class WorkerPool(Generic[M]):
             self._failed += 1
         return jobs
 
+    def _routers_changed_locked(self, routers: frozenset[str]) -> list[tuple[_Job, ServiceError]]:
+        """Every request in flight back in line if the session's routers changed since the last look: one went
+        (a query routed through it is lost), or one came (a query sent while it was away took a dead route)."""
+        failures: list[tuple[_Job, ServiceError]] = []
+        before, self._routers = self._routers, routers
+        if routers != before:
+            gone, came = before - routers, routers - before
+            why = (f"router {min(gone)[:8]} went away" if gone else f"router {min(came)[:8]} came") + \
+                " (a query routed meanwhile may never be answered)"
+            for attempts in self._inflight.values():
+                for a in list(attempts):
+                    self._requeue_locked(a, why, failures)
+                attempts.clear()
+        return failures
+
     def _dispatch_loop(self) -> None:
         while True:
+            failures: list[tuple[_Job, ServiceError]] = []
+            if time.monotonic() - self._routers_checked >= ROUTER_CHECK_S:
+                # Outside the lock: the session's info call waits on Zenoh, whose callback threads wait on the lock.
+                routers = self.bus.routers()
+                self._routers_checked = time.monotonic()
+                with self._cv:
+                    failures = self._routers_changed_locked(routers)
             with self._cv:
                 while True:
                     if self._closed:
@@ -340,9 +372,16 @@ class WorkerPool(Generic[M]):
                     now = time.monotonic()
                     expired = self._expire_locked(now)
                     sends = self._assign_locked(now)
-                    if sends or expired:
+                    if sends or expired or failures:
                         break
-                    self._cv.wait(self._next_wakeup_locked(now))
+                    wait = self._next_wakeup_locked(now)
+                    if any(self._inflight.values()):
+                        due = self._routers_checked + ROUTER_CHECK_S - now
+                        if due <= 0:
+                            break  # time to look at the routers
+                        wait = min(wait, due)
+                    self._cv.wait(wait)
+            _fail(failures)
             for j in expired:
                 j.future.set_exception(ServiceError(
                     "unavailable", f"no live {self.service} worker for {self.wait_workers_s:g} s"))
@@ -353,7 +392,7 @@ class WorkerPool(Generic[M]):
         selector = keys.queryable(self.service, a.worker.instance, self.queryable, ns=self.namespace)
         try:
             a.pending = self.bus.get_async(selector, a.job.payload, a.job.encoding, self.timeout_s,
-                                           a.replies.append, lambda: self._on_done(a))
+                                           lambda r: self._on_reply(a, r), lambda: self._on_done(a))
         except Exception as exc:  # the session is closing, or refused the query: as if lost
             failures: list[tuple[_Job, ServiceError]] = []
             with self._cv:
@@ -381,9 +420,20 @@ class WorkerPool(Generic[M]):
             return
         self._pending.appendleft(job)
 
+    def _on_reply(self, a: _Attempt, reply: RawReply) -> None:
+        """A worker's queryable answers once: its first reply settles ``a`` at once. The query's own end may come
+        much later: after a router restart, a query also routed through the new router was seen to end only at
+        its timeout, long after the worker's reply."""
+        a.replies.append(reply)
+        if reply.ok or error_of(reply).code != "timeout":
+            self._on_done(a)
+
     def _on_done(self, a: _Attempt) -> None:
-        """The query of ``a`` is finished (replies in ``a.replies``): complete, re-send or drop."""
+        """``a`` is answered, or its query is finished (replies in ``a.replies``): complete, re-send or drop."""
         with self._cv:
+            if a.settled:
+                return
+            a.settled = True
             if a.stale:
                 if any(r.ok or error_of(r).code != "timeout" for r in a.replies):
                     a.worker.late += 1

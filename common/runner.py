@@ -38,6 +38,8 @@ class ProcessArgs:
     """Smoke mode: stop after this many seconds (0: run until SIGINT/SIGTERM)."""
     log_level: str = "info"
     """Python logging level."""
+    restarts: int = 0
+    """How many times the supervisor restarted this instance before (``valet launch`` passes it)."""
     transport: TransportConfig = TransportConfig()
 
 
@@ -149,7 +151,8 @@ def service_main(service_cls: type[Service]) -> Callable[[list[str] | None], int
         return run_service(
             service_cls.name,
             config_cls,
-            lambda bus, proc, cfg: service_cls(bus, cfg, instance=proc.instance, namespace=proc.transport.namespace),
+            lambda bus, proc, cfg: service_cls(bus, cfg, instance=proc.instance, namespace=proc.transport.namespace,
+                                               restarts=proc.restarts),
             argv,
         )
 

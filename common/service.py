@@ -96,6 +96,7 @@ class Service:
         namespace: str = keys.DEFAULT_NAMESPACE,
         status_period_s: float = 1.0,
         max_payload_bytes: int = DEFAULT_MAX_PAYLOAD,
+        restarts: int = 0,
     ):
         self.bus = bus
         self.config = config
@@ -103,6 +104,9 @@ class Service:
         self.namespace = namespace
         self.status_period_s = status_period_s
         self.max_payload_bytes = max_payload_bytes
+        self.restarts = restarts
+        """How many times a supervisor (``valet launch``) restarted this instance before: a service that starts work
+        on its own takes it up where its predecessor left it when this is above 0 (the learner's run on start)."""
         self.flush_timeout_s = 2.0
         """How long :meth:`stop` waits for the other services to read what this one published (0: not at all)."""
         self.host = socket.gethostname()

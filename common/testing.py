@@ -116,6 +116,8 @@ class FakeBus:
     """A bus that delivers synchronously in the caller's thread; ``sent`` keeps every put."""
 
     def __init__(self) -> None:
+        self.router_ids: set[str] = set()
+        """what :meth:`routers` answers (a test changes it to restart a router)"""
         self.publishers: dict[str, str] = {}
         self.subscriptions: list[tuple[str, Callable[[RawSample], None]]] = []
         self.queryables: list[tuple[str, Callable[[RawQuery], None]]] = []
@@ -200,6 +202,9 @@ class FakeBus:
     def flush(self, selector: str, timeout_s: float) -> int:
         self.flushes.append(selector)
         return len(self.get(selector, None, None, timeout_s))
+
+    def routers(self) -> frozenset[str]:
+        return frozenset(self.router_ids)
 
     def close(self) -> None:
         pass

@@ -1,11 +1,15 @@
 """``valet launch SYSTEM.toml``: a system file in; a router, supervised service processes and a status table out.
 
-Starts a Zenoh router (the Python session in router mode), starts every service instance the
+Starts a Zenoh router (``valet router``, a process of its own), then every service instance the
 system file names as its own process, waits for each one's liveliness token, shows a live status
 table (service, instance, host, pid, state, restarts, msgs/s, errors), restarts a crashed process
-with exponential backoff, and on Ctrl-C/SIGTERM (or after ``duration_s``) stops everything: SIGINT
-to each child, SIGKILL to any that outlive the grace period. ``--connect tcp/HOST:PORT`` joins
-another host's router instead of starting one and runs only the services of this system file.
+(the router too) with exponential backoff, and on Ctrl-C/SIGTERM (or after ``duration_s``) stops
+everything: SIGINT to each child, SIGKILL to any that outlive the grace period. A child whose
+liveliness token has been gone for ``--hung-s`` while its process runs is hung (stopped, deadlocked):
+it is killed and restarted like a crashed one. A restarted service is told how many times it was
+restarted (``--restarts N``), so that the learner resumes its run on start from its checkpoint.
+``--connect tcp/HOST:PORT`` joins another host's router instead of starting one and runs only the
+services of this system file; there a lost token may be a cut link, so nothing is killed for it.
 With a ``[security]`` table the router authenticates users and applies access control, and every
 process joins it as a client with its role's credentials (deploy/security/README.md).
 """
@@ -16,6 +20,7 @@ import contextlib
 import ctypes
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -39,11 +44,12 @@ from common.runner import CONFIG_ERROR_EXIT
 from common.service import ServiceError, call
 from common.transport import DEFAULT_ROUTER_PORT, TransportConfig, open_session
 from common.bus import ZenohBus
-from deploy import graph
+from deploy import graph, router
 from deploy.security import keystore
 from deploy.security.acl import OPERATOR
 
 DEFAULT_SYSTEM = "default.toml"
+ROUTER_INSTANCE = "router-0"
 
 
 def default_system_path() -> Path:
@@ -65,6 +71,9 @@ class LaunchArgs:
     """Show the live status table (default: when stdout is a terminal)."""
     grace_s: float = 20.0
     """Seconds a child gets to exit after SIGINT before it is killed."""
+    hung_s: float = 10.0
+    """Seconds a running child may be without its liveliness token before it is killed as hung and restarted
+    (0: never; not with --connect)."""
     log_level: str = "info"
     """Log level passed to the services."""
     rerun_serve: bool = False
@@ -86,6 +95,8 @@ class Child:
     state: str = "starting"
     status: core_pb2.Status | None = None
     exit_codes: list[int] = field(default_factory=list)
+    lost_at: float | None = None
+    """when its liveliness token went while its process ran (monotonic seconds)"""
 
 
 def _die_with_parent() -> None:
@@ -109,29 +120,39 @@ def _connect_endpoints(listen: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(out)
 
 
+class RouterFailed(RuntimeError):
+    """The router process exited or did not come up while the system started (it printed its own reason)."""
+
+
 class Launcher:
     def __init__(self, system: SystemConfig, *, connect: tuple[str, ...] = (), log_level: str = "info", grace_s: float = 20.0,
-                 rerun_serve: bool = False):
+                 rerun_serve: bool = False, hung_s: float = 10.0):
         self.system = system
         self.ns = system.transport.namespace
         self.grace_s = grace_s
+        self.hung_s = 0.0 if connect else hung_s
         self.console = Console(stderr=True)
         self.stop_event = threading.Event()
         self._lock = threading.Lock()
         self.alive: set[str] = set()
+        self.children: list[Child] = []
         # Security first: a missing keystore file is a config error before anything listens.
         security = system.security
         if connect:
             self.router_endpoints = connect
-            session_transport = self.joining(OPERATOR, TransportConfig(mode="peer", connect=connect, namespace=self.ns,
-                                                                       lease_ms=system.transport.lease_ms))
         else:
             proto = "tls" if security is not None and security.tls else "tcp"
             listen = system.router_listen or (f"{proto}/127.0.0.1:{DEFAULT_ROUTER_PORT}",)
             self.router_endpoints = _connect_endpoints(listen)
             router_cfg = keystore.router_cfg(security, ns=self.ns) if security is not None else ()
-            session_transport = TransportConfig(mode="router", listen=listen, namespace=self.ns, cfg=system.transport.cfg + router_cfg,
-                                                lease_ms=system.transport.lease_ms)
+            router_transport = TransportConfig(mode="router", listen=listen, namespace=self.ns, cfg=system.transport.cfg + router_cfg,
+                                               lease_ms=system.transport.lease_ms)
+            self.children.append(Child(router.SERVICE, ROUTER_INSTANCE,
+                                       [sys.executable, "-m", "deploy.router", "--instance", ROUTER_INSTANCE,
+                                        *router_transport.to_args()], restart=True))
+        self._session_transport = self.joining(OPERATOR, TransportConfig(
+            mode="peer", connect=self.router_endpoints, namespace=self.ns, cfg=system.transport.cfg,
+            lease_ms=system.transport.lease_ms))
         child_transport = TransportConfig(
             mode="peer",
             connect=self.router_endpoints,
@@ -139,7 +160,6 @@ class Launcher:
             cfg=system.transport.cfg,
             lease_ms=system.transport.lease_ms,
         )
-        self.children: list[Child] = []
         for entry in system.services:
             for inst in entry.instances:
                 argv = [sys.executable, "-m", f"services.{entry.name}", "--instance", inst, "--log-level", log_level]
@@ -149,14 +169,35 @@ class Launcher:
                 if rerun_serve and entry.name == "logger":
                     argv.append("--rerun-serve")
                 self.children.append(Child(entry.name, inst, argv, entry.restart))
-        self.session = open_session(session_transport)
-        self._live_sub = self.session.liveliness().declare_subscriber(keys.any_alive(ns=self.ns), self._on_token, history=True)
-        self._status_sub = self.session.declare_subscriber(keys.any_status(ns=self.ns), self._on_status)
+        self.session: zenoh.Session | None = None
+        self._handles: list = []
         self.stop_on_seen = threading.Event()
-        self._stop_on_sub = (
-            self.session.declare_subscriber(f"{self.ns}/{system.stop_on}", lambda _s: self.stop_on_seen.set())
-            if system.stop_on else None
-        )
+
+    @property
+    def router(self) -> Child | None:
+        """The router process this launcher runs (none with ``--connect``)."""
+        return self.children[0] if self.children and self.children[0].service == router.SERVICE else None
+
+    def _join(self, deadline: float) -> None:
+        """Open this launcher's session and subscribe. A client (``[security]``) cannot open before the router
+        listens: it tries again until the router process is up, exits (:class:`RouterFailed`) or ``deadline``."""
+        while True:
+            try:
+                self.session = open_session(self._session_transport)
+                break
+            except Exception as exc:  # zenoh: "Unable to connect to any of [...]"
+                r = self.router
+                if r is not None and r.proc is not None and r.proc.poll() is not None:
+                    raise RouterFailed(f"the router exited with {r.proc.returncode} while starting") from None
+                if r is None or time.monotonic() >= deadline or self.stop_event.is_set():
+                    raise RouterFailed(f"cannot join the router at {', '.join(self.router_endpoints)}: "
+                                       f"{str(exc).splitlines()[0]}") from None
+                time.sleep(0.1)
+        s = self.session
+        self._handles = [s.liveliness().declare_subscriber(keys.any_alive(ns=self.ns), self._on_token, history=True),
+                         s.declare_subscriber(keys.any_status(ns=self.ns), self._on_status)]
+        if self.system.stop_on:
+            self._handles.append(s.declare_subscriber(f"{self.ns}/{self.system.stop_on}", lambda _s: self.stop_on_seen.set()))
 
     def joining(self, role: str, transport: TransportConfig) -> TransportConfig:
         """How a process of ``role`` joins this system's router: ``transport`` as it is, or, with ``[security]``, as a
@@ -198,14 +239,31 @@ class Launcher:
         # of several processes fight (measured: a 1e6-point matmul went from 14 ms to 99 ms median).
         for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
             env.setdefault(var, "1")
-        c.proc = subprocess.Popen(c.argv, env=env, preexec_fn=_die_with_parent)
+        argv = c.argv + (["--restarts", str(c.restarts)] if c.restarts and c is not self.router else [])
+        c.proc = subprocess.Popen(argv, env=env, preexec_fn=_die_with_parent)
         c.started_at = time.monotonic()
         c.state = "starting"
         c.status = None
+        c.lost_at = None
 
     def start_all(self) -> None:
+        """Start the router (and wait until it is up: :class:`RouterFailed` if it is not within the system's
+        ``ready_timeout_s``), join it, then start every service."""
+        deadline = time.monotonic() + self.system.ready_timeout_s
+        r = self.router
+        if r is not None:
+            self._spawn(r)
+        self._join(deadline)
+        if r is not None:
+            while not self.is_alive(r):
+                if r.proc.poll() is not None:  # type: ignore[union-attr]
+                    raise RouterFailed(f"the router exited with {r.proc.returncode} while starting")  # type: ignore[union-attr]
+                if time.monotonic() >= deadline or self.stop_event.is_set():
+                    raise RouterFailed(f"the router did not come up within {self.system.ready_timeout_s:.0f} s")
+                time.sleep(0.02)
         for c in self.children:
-            self._spawn(c)
+            if c is not r:
+                self._spawn(c)
 
     def wait_ready(self, timeout_s: float) -> list[Child]:
         """Wait for every child's liveliness token; returns those that did not come up."""
@@ -224,6 +282,10 @@ class Launcher:
 
     def supervise_once(self) -> None:
         now = time.monotonic()
+        # A service's lost token means a hung process only while the router is up: while the router restarts every
+        # token is gone, and afterwards each service gets hung_s to reconnect. The router's own is always judged.
+        r = self.router
+        router_up = r is not None and r.state == "running" and self.is_alive(r)
         for c in self.children:
             if c.proc is None:
                 if now >= c.next_start:
@@ -231,10 +293,18 @@ class Launcher:
                 continue
             rc = c.proc.poll()
             if rc is None:
-                if c.state in ("starting", "restarting") and self.is_alive(c):
+                alive = self.is_alive(c)
+                if c.state in ("starting", "restarting") and alive:
                     c.state = "running"
                 if c.state == "running" and now - c.started_at > 30.0:
                     c.backoff_s = 0.5  # stayed up: the next crash restarts quickly again
+                if c.state == "running":
+                    judged = self.hung_s > 0 and (router_up or c is r)
+                    c.lost_at = None if alive or not judged else (c.lost_at or now)
+                    if c.lost_at is not None and now - c.lost_at >= self.hung_s:
+                        self.console.log(f"{c.service}/{c.instance} has been without its liveliness token for "
+                                         f"{now - c.lost_at:.0f} s while its process runs: killing it as hung")
+                        c.proc.kill()
                 continue
             c.exit_codes.append(rc)
             c.proc = None
@@ -256,9 +326,11 @@ class Launcher:
 
     def stop_all(self) -> None:
         """SIGINT every service, the recorders last: what the others publish while they drain (perception's
-        last frames) still reaches the recording."""
+        last frames) still reaches the recording; then the router."""
         running = [c for c in self.children if c.proc is not None and c.proc.poll() is None]
-        for wave in ([c for c in running if c.service != "logger"], [c for c in running if c.service == "logger"]):
+        last = ("logger", router.SERVICE)
+        for wave in ([c for c in running if c.service not in last], [c for c in running if c.service == "logger"],
+                     [c for c in running if c.service == router.SERVICE]):
             self._stop(wave)
 
     def _stop(self, procs: list[Child]) -> None:
@@ -282,12 +354,13 @@ class Launcher:
             c.state = "stopped"
 
     def close(self) -> None:
-        for h in (self._live_sub, self._status_sub, self._stop_on_sub):
+        for h in self._handles:
             try:
                 h.undeclare()
             except Exception:
                 pass
-        self.session.close()
+        if self.session is not None:
+            self.session.close()
 
     # --------------------------------------------------------------- views
     def table(self) -> Table:
@@ -301,7 +374,7 @@ class Launcher:
                 t.add_row(
                     c.service,
                     c.instance,
-                    st.host if st else "-",
+                    st.host if st else (socket.gethostname() if c is self.router else "-"),
                     str(c.proc.pid) if c.proc else "-",
                     c.state,
                     str(c.restarts),
@@ -381,13 +454,10 @@ def run(args: LaunchArgs) -> int:
     duration = system.duration_s if args.duration is None else args.duration
     try:
         launcher = Launcher(system, connect=args.connect, log_level=args.log_level, grace_s=args.grace_s,
-                            rerun_serve=args.rerun_serve)
+                            rerun_serve=args.rerun_serve, hung_s=args.hung_s)
     except ConfigError as exc:  # the [security] table names a file that is missing or malformed
         print(f"valet launch: config error: {exc}", file=sys.stderr)
         return 2
-    except Exception as exc:  # zenoh cannot listen (port taken) or connect
-        print(f"valet launch: cannot start the zenoh router/session: {exc}", file=sys.stderr)
-        return 1
 
     def on_signal(signum, _frame):
         launcher.stop_event.set()
@@ -398,7 +468,11 @@ def run(args: LaunchArgs) -> int:
     code = 0
     files: list[str] = []
     try:
-        launcher.start_all()
+        try:
+            launcher.start_all()
+        except RouterFailed as exc:  # the router printed why (a port taken, a bad endpoint)
+            print(f"valet launch: {exc}", file=sys.stderr)
+            return 1
         missing = launcher.wait_ready(system.ready_timeout_s)
         if missing and not launcher.stop_event.is_set():
             exited = [c for c in missing if c.proc is not None and c.proc.poll() is not None]

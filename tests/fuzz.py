@@ -456,12 +456,14 @@ def _nonfinite_depth(parts: dict[str, Message], rng: np.random.Generator) -> Non
 
 # ------------------------------------------------------------------ discovery
 def live_instances(session: zenoh.Session, ns: str) -> list[tuple[str, str]]:
-    """(service, instance) of every liveliness token under ``ns``."""
+    """(service, instance) of every liveliness token under ``ns`` of a service of the graph (not the router's)."""
     found = set()
+    services = graph.services()
     for r in session.liveliness().get(keys.any_alive(ns=ns), timeout=3.0):
         if r.ok is not None:
             p = keys.parse(str(r.ok.key_expr))
-            found.add((p.service, p.instance))
+            if p.service in services:
+                found.add((p.service, p.instance))
     return sorted(found)
 
 

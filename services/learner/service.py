@@ -54,7 +54,8 @@ class LearnerConfig:
     rollout_timeout_s: float = 600.0
     """one rollout's deadline, seconds (a worker that dies meanwhile has its rollouts re-sent at once)"""
     run_on_start: bool = False
-    """start a run with the defaults below when the service is live (the main job)"""
+    """start a run with the defaults below when the service is live (the main job); a restarted learner resumes
+    it from its checkpoint"""
     play: bool = False
     """after a run, roll its policy out once with cloth and rendering on a worker (streams for perception)"""
     algorithm: str = _DEFAULTS.algorithm
@@ -260,7 +261,8 @@ class LearnerService(Service):
 
     def _start_default(self) -> None:
         try:
-            self._start(self.config.defaults(), resume=False)
+            # A restarted learner (kill -9, then the launcher) takes its run up from the last checkpoint.
+            self._start(self.config.defaults(), resume=self.restarts > 0)
         except ServiceError as exc:
             self.log.error("the run on start failed: %s", exc)
 

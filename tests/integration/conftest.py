@@ -73,13 +73,17 @@ def write_system(path: Path, port: int, services: str, *, duration: float = 0.0)
 
 
 @contextmanager
-def launched(system: Path, cwd: Path):
-    """``valet launch SYSTEM`` as a subprocess; SIGINT and wait on exit."""
+def launched(system: Path, cwd: Path, *args: str, output: Path | None = None):
+    """``valet launch SYSTEM [ARGS]`` as a subprocess, its output on ``proc.stdout`` (or in the file ``output``);
+    SIGINT and wait on exit."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
+    out = subprocess.PIPE if output is None else open(output, "w")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "deploy.cli", "launch", str(system), "--table", "False", "--grace-s", "30"],
-        cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [sys.executable, "-m", "deploy.cli", "launch", str(system), "--table", "False", "--grace-s", "30", *args],
+        cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT, text=True,
     )
+    if output is not None:
+        out.close()  # the child has it
     try:
         yield proc
     finally:

@@ -1,12 +1,10 @@
-"""valet launch: supervision restarts a killed service; Ctrl-C leaves no process behind; replay."""
+"""valet launch: replay; a second host joins with --connect; a bad system file (kill -9 and restarts: test_faults.py)."""
 
-import os
 import signal
 import subprocess
 import time
 import sys
 
-import psutil
 import pytest
 from mcap.reader import make_reader
 
@@ -26,35 +24,6 @@ def _status_pid(session, service, instance):
     finally:
         sub.undeclare()
     return messages.decode(got["s"], messages.encoding_of(core_pb2.Status), core_pb2.Status).pid
-
-
-def test_killed_service_is_restarted_and_ctrl_c_leaves_nothing(tmp_path):
-    port = free_port()
-    system = write_system(tmp_path / "sys.toml", port, logger_table(tmp_path / "rec", rrd=False) + """
-[services.synth]
-replicas = 2
-[services.synth.config]
-rate_hz = 5.0
-""")
-    with launched(system, tmp_path) as proc:
-        with open_session(TransportConfig(connect=(f"tcp/127.0.0.1:{port}",))) as s:
-            for inst in ("synth-0", "synth-1"):
-                wait_alive(s, "synth", inst, timeout=90, proc=proc)
-            wait_alive(s, "logger", "logger-0", timeout=90, proc=proc)
-            children = psutil.Process(proc.pid).children(recursive=True)
-            assert len(children) == 3
-            old = _status_pid(s, "synth", "synth-1")
-            os.kill(old, signal.SIGKILL)
-            # the process is replaced and its token comes back
-            wait_until(lambda: _status_pid(s, "synth", "synth-1") != old, 60, "synth-1 restarted")
-            wait_alive(s, "synth", "synth-1", timeout=60, proc=proc)
-            everyone = {p.pid for p in psutil.Process(proc.pid).children(recursive=True)}
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=90) == 0
-    out = proc.stdout.read()
-    assert "synth/synth-1 exited with -9; restart 1" in out
-    still = [pid for pid in everyone if psutil.pid_exists(pid) and psutil.Process(pid).status() != psutil.STATUS_ZOMBIE]
-    assert still == []
 
 
 def test_replay_republishes_a_recording(router, tmp_path):

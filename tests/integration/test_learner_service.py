@@ -127,6 +127,8 @@ def test_a_worker_killed_during_an_iteration_changes_nothing(router, system):
         pool.close()
 
 
+@pytest.mark.slow  # the default run kills the learner in test_faults.py (resumed, every rollout once) and checks the
+# resumed result in-process (tests/unit/test_learner_run.py); this one adds the same result across a kill -9
 def test_a_killed_learner_resumes_its_run_to_the_same_result(router, system, tmp_path):
     session, _ = router
     bus = ZenohBus(session, owns_session=False)

@@ -1,11 +1,5 @@
-"""The logger under faults: kill -9 mid-stream then recover; hostile input on logged keys and its queryable."""
+"""The logger under hostile input on logged keys and its queryable (kill -9 and recovery: tests/integration/test_faults.py)."""
 
-import os
-import signal
-import subprocess
-import sys
-import threading
-import time
 
 import numpy as np
 import zenoh
@@ -13,7 +7,6 @@ from mcap.reader import make_reader
 
 from common import keys, messages
 from common.messages import core_pb2
-from services.logger.recover import recover
 from tests.integration.conftest import logger_state, publisher, spawn_service, stop_process, wait_alive, wait_until
 
 
@@ -24,55 +17,6 @@ def _read_blobs(path, key):
             if channel.topic == key:
                 out.append(messages.decode(msg.data, "application/protobuf;valet.Blob"))
     return out
-
-
-def test_kill9_loses_at_most_the_last_100ms(router, tmp_path):
-    session, endpoint = router
-    rec = tmp_path / "rec"
-    proc = spawn_service("logger", "--connect", endpoint, "--output-dir", str(rec), "--no-rrd", "--flush-ms", "50", cwd=tmp_path)
-    try:
-        wait_alive(session, "logger", "logger-0", proc=proc)
-        key = keys.stream("client", "client-0", "blob")
-        pub = publisher(session, key, core_pb2.Blob, block=False)
-        stop = threading.Event()
-        sent = []
-
-        def pump():  # ~1 kHz of small messages, each stamped with its wall send time
-            seq = 0
-            t_end = time.monotonic() + 20
-            while not stop.is_set() and time.monotonic() < t_end:
-                now = time.time_ns()
-                pub.put(core_pb2.Blob(stamp_ns=now, seq=seq, data=b"x" * 32).SerializeToString())
-                sent.append((seq, now))
-                seq += 1
-                time.sleep(0.001)
-
-        t = threading.Thread(target=pump)
-        t.start()
-        wait_until(lambda: len(sent) > 1500, 30, "1.5 s of traffic")
-        t_kill = time.time_ns()
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(10)
-        time.sleep(0.2)
-        stop.set()
-        t.join()
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    files = sorted(rec.glob("*.mcap"))
-    assert len(files) == 1
-    fixed = tmp_path / "fixed.mcap"
-    stats = recover(files[0], fixed)
-    assert stats.truncated
-    got = {b.seq for b in _read_blobs(fixed, key)}
-    must = [seq for seq, t in sent if t < t_kill - 100_000_000]
-    assert len(must) > 1000
-    missing = [s for s in must if s not in got]
-    assert missing == [], f"{len(missing)} messages older than 100 ms before the kill are missing"
-    # the CLI does the same
-    r = subprocess.run([sys.executable, "-m", "deploy.cli", "mcap", "recover", str(files[0]), str(tmp_path / "cli.mcap")],
-                       capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0 and f"recovered {stats.messages} messages" in r.stdout
 
 
 def _random_not_protobuf(rng, n, cls):

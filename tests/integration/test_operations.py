@@ -140,7 +140,7 @@ def test_sigterm_to_launcher_stops_every_child_and_exits_0(tmp_path):
             wait_alive(s, "synth", "synth-0", timeout=90, proc=proc)
             wait_until(lambda: logger_state(s).messages > 10, 30, "the logger to record the synthetic source")
             children = {p.pid: p.create_time() for p in psutil.Process(proc.pid).children(recursive=True)}
-        assert len(children) == 2
+        assert len(children) == 3  # the router, the logger, the source
         proc.send_signal(signal.SIGTERM)  # the launcher alone, not its process group
         t_signal = time.monotonic()
         try:
@@ -326,13 +326,14 @@ def test_live_table_shows_running_rows_then_a_restart(tmp_path):
         launcher.start_all()
         assert launcher.wait_ready(60) == []
         pids = {(c.service, c.instance): c.proc.pid for c in launcher.children}
-        assert set(pids) == {("logger", "logger-0"), ("synth", "synth-0")}
+        assert set(pids) == {("router", "router-0"), ("logger", "logger-0"), ("synth", "synth-0")}
 
         def steady(want_pids):
             launcher.supervise_once()
             rows = _rows(launcher)
             ok = set(rows) == set(want_pids) and all(
-                r["state"] == "running" and r["pid"] == str(want_pids[k]) and _numeric(r["msgs/s"]) and float(r["msgs/s"]) >= 1
+                r["state"] == "running" and r["pid"] == str(want_pids[k])
+                and (k[0] == "router" or _numeric(r["msgs/s"]) and float(r["msgs/s"]) >= 1)  # the router sends no status
                 for k, r in rows.items())
             return rows if ok else None
 
@@ -340,7 +341,7 @@ def test_live_table_shows_running_rows_then_a_restart(tmp_path):
         for k, r in rows.items():
             assert psutil.Process(int(r["pid"])).is_running()
             assert r["host"] == socket.gethostname()
-            assert r["restarts"] == "0" and r["errors"] == "0"
+            assert r["restarts"] == "0" and r["errors"] == ("-" if k[0] == "router" else "0")
 
         old = pids[("synth", "synth-0")]
         os.kill(old, signal.SIGKILL)
@@ -367,6 +368,7 @@ def test_live_table_shows_running_rows_then_a_restart(tmp_path):
         assert rows[("logger", "logger-0")]["restarts"] == "0"
         assert child.status is not None and child.status.pid == new  # the row's numbers come from the new process
         assert "services.synth" in " ".join(psutil.Process(new).cmdline())
+        assert psutil.Process(new).cmdline()[-2:] == ["--restarts", "1"]  # told it was restarted
     finally:
         launcher.stop_all()
         launcher.close()

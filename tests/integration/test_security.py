@@ -98,8 +98,8 @@ def test_without_the_password_a_session_cannot_join(secure, tmp_path):
         assert list(s.liveliness().get(keys.any_alive(), timeout=1.0)) == []
     with open_session(as_role("learner", endpoint, keys_dir, mode="peer")) as s:
         assert len(list(s.info.routers_zid())) == 1
-        assert [str(r.ok.key_expr) for r in s.liveliness().get(keys.any_alive(), timeout=5.0) if r.ok is not None] == [
-            keys.alive("simulator", WORKER)]
+        assert sorted(str(r.ok.key_expr) for r in s.liveliness().get(keys.any_alive(), timeout=5.0) if r.ok is not None) == [
+            keys.alive("router", "router-0"), keys.alive("simulator", WORKER)]
 
 
 def _pings(session) -> list:

@@ -107,6 +107,25 @@ def test_a_dead_workers_requests_are_resent_elsewhere_and_its_late_reply_dropped
         assert sorted(b.seen) == list(range(6))
 
 
+def test_requests_in_flight_are_resent_when_a_router_of_the_session_goes(bus):
+    # A query routed through a router that dies is never answered, while the worker's token stays live.
+    bus.router_ids = {"r-old"}
+    a, b = start_workers(bus, "w-0", "w-1", threads=1)
+    a.gate.clear()  # w-0 holds its request: its reply is the one the dead router would have lost
+    with make_pool(bus) as pool:
+        futures = [pool.submit(req(i)) for i in range(4)]
+        assert a.holding.wait(5)
+        held = a.seen[0]
+        time.sleep(0.5)  # the routers unchanged: nothing is re-sent
+        assert pool.stats().resent == 0 and not futures[held].done()
+        bus.router_ids = {"r-new"}  # restarted: a new id
+        assert futures[held].result(5).stamp_ns == held and futures[held].worker == "w-1"
+        assert [f.result(5).stamp_ns for f in futures] == list(range(4))
+        st = pool.stats()
+        assert st.completed == 4 and st.resent >= 1 and st.workers["w-0"].resent == 1 and st.alive == ["w-0", "w-1"]
+        a.gate.set()
+
+
 def test_busy_and_shutdown_replies_are_resent_validation_errors_returned(bus):
     a, b = start_workers(bus, "w-0", "w-1", threads=1)
     a.mode = "busy"
