@@ -81,7 +81,7 @@ class Sink(Service):
 
 
 def throughput(size: int, n: int, endpoint: str, rounds: int = 2) -> dict[str, float]:
-    """Messages/s for ``n`` messages of ``size`` payload bytes, by mode: the best of ``rounds``
+    """Messages/s for ``n`` messages of ``size`` payload bytes, by mode: the median of ``rounds``
     rounds whose order rotates, and ``ratios``, the service/raw ratio formed within each round
     (the machine's speed drifts between rounds by more than the difference measured).
 
@@ -138,8 +138,8 @@ def throughput(size: int, n: int, endpoint: str, rounds: int = 2) -> dict[str, f
                 src.stop()
                 sink.stop()
             results.append((mode, n / dt))
-    out: dict = {mode: max(r for m, r in results if m == mode) for mode in modes}
     by_mode = {mode: [r for m, r in results if m == mode] for mode in modes}
+    out: dict = {mode: statistics.median(by_mode[mode]) for mode in modes}
     out["ratios"] = [sv / raw for raw, sv in zip(by_mode["raw"], by_mode["service"])]
     return out
 
