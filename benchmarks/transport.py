@@ -5,8 +5,8 @@
 1. Pub/sub throughput (64 B and 1 MiB payloads), publisher and subscriber sessions joined through a
    router, all in this process: raw ``zenoh`` put/callback vs ``Service`` output/input (encode,
    decode, validation, counters), in rounds of rotating order. Goal: >= 0.8x raw.
-2. Query round trip: raw queryable vs a ``Service`` queryable (decode, worker pool, encode).
-   Goal: median <= 1.5x raw.
+2. Query round trip: raw queryable vs a ``Service`` queryable (decode, validation, encode), answered
+   inline and on its worker pool, taking turns query by query. Goal: median <= 1.5x raw.
 3. Logger: a logger process records two 30 Hz 512x424 RGB-D cameras (rgb8 + 32FC1 each) and a
    1 kHz small-message stream for ``--seconds``; reports loss and the logger's CPU time per frame.
 4. The Rerun view's cost: a logger process records the dressing world's own camera frames (the
@@ -151,11 +151,17 @@ def _wait_matching(pub: zenoh.Publisher, timeout: float = 10.0) -> None:
     time.sleep(0.1)
 
 
-def query_latency(n: int, endpoint: str) -> dict[str, float]:
-    """Median round trip (s) of ``n`` queries with a 64 B request: raw queryable, Service inline, Service pool."""
+def query_latency(n: int, endpoint: str, rounds: int = 10) -> dict[str, object]:
+    """Round trips (s) of ``n`` queries of each kind with a 64 B request: a raw queryable, a Service
+    queryable answered inline, one answered on its worker pool.
+
+    The kinds take turns query by query, in rotating order (a drift of the machine's speed hits
+    them alike); query ``i`` belongs to round ``i % rounds``. Per kind: the median round trip;
+    ``ratios``: per round, the kind's median over raw's median in that round."""
     req = core_pb2.Blob(seq=1, data=os.urandom(64))
     payload, enc = messages.encode(req)
-    out: dict[str, list[float]] = {}
+    names = ("raw", "inline", "pool")
+    times: dict[str, list[float]] = {k: [] for k in names}
     with open_session(TransportConfig(connect=(endpoint,))) as a, open_session(TransportConfig(connect=(endpoint,))) as b:
         raw_key = keys.queryable("bench", "raw-0", "echo")
 
@@ -167,21 +173,34 @@ def query_latency(n: int, endpoint: str) -> dict[str, float]:
         sink.start()
         time.sleep(0.3)
         bus = _bus(a)
-        for name in ("raw", "inline", "pool") * 2:
-            times = []
-            for _ in range(n):
+        encoding = zenoh.Encoding(enc)
+        inline_key, pool_key = sink.key("echo"), sink.key("echo_pool")
+
+        def raw() -> None:
+            replies = list(a.get(raw_key, payload=payload, encoding=encoding, timeout=5))
+            assert replies and replies[0].ok is not None
+
+        def inline() -> None:
+            assert call(bus, inline_key, req, core_pb2.Blob, timeout_s=5)[0] == req
+
+        def pool() -> None:
+            assert call(bus, pool_key, req, core_pb2.Blob, timeout_s=5)[0] == req
+
+        kinds = {"raw": raw, "inline": inline, "pool": pool}
+        for fn in kinds.values():  # warm-up
+            fn()
+        for i in range(n):
+            for name in names[i % 3:] + names[: i % 3]:
                 t0 = time.perf_counter()
-                if name == "raw":
-                    replies = list(a.get(raw_key, payload=payload, encoding=zenoh.Encoding(enc), timeout=5))
-                    assert replies and replies[0].ok is not None
-                else:
-                    key = sink.key("echo" if name == "inline" else "echo_pool")
-                    assert call(bus, key, req, core_pb2.Blob, timeout_s=5)[0] == req
-                times.append(time.perf_counter() - t0)
-            out.setdefault(name, []).append(statistics.median(times))
+                kinds[name]()
+                times[name].append(time.perf_counter() - t0)
         sink.stop()
         qbl.undeclare()
-    return {k: min(v) for k, v in out.items()}
+    out: dict[str, object] = {k: statistics.median(v) for k, v in times.items()}
+    base = [statistics.median(times["raw"][r::rounds]) for r in range(rounds)]
+    for k in ("inline", "pool"):
+        out[f"{k}_ratios"] = [statistics.median(times[k][r::rounds]) / b for r, b in enumerate(base)]
+    return out
 
 
 def _start_logger(endpoint: str, session: zenoh.Session, extra: list[str], *, tree: Path | None = None) -> tuple[Path, subprocess.Popen]:
@@ -332,7 +351,8 @@ def logger_view_cost(frames, endpoint: str, session: zenoh.Session, variant: str
             proc.kill()
 
 
-def view_table(endpoint: str, session: zenoh.Session, *, n_frames: int, rounds: int) -> None:
+def view_table(endpoint: str, session: zenoh.Session, *, n_frames: int, rounds: int) -> list[report.Row]:
+    """Print the view-cost table; its rows with goals for the benchmark table."""
     frames = dressing_frames(n_frames)
     names = list(VIEW_VARIANTS)
     cost: dict[str, list[float]] = {v: [] for v in names}
@@ -356,6 +376,17 @@ def view_table(endpoint: str, session: zenoh.Session, *, n_frames: int, rounds: 
               f"{statistics.median(ratios):.2f}x ({min(ratios):.2f}-{max(ratios):.2f}) | {goal} |")
     scene = [a / b for a, b in zip(full, noscene)]
     print(f"| the scene's share (with / without it) | | {statistics.median(scene):.2f}x ({min(scene):.2f}-{max(scene):.2f}) | <= 1.2x |")
+    against = [a / b for a, b in zip(full, base)]
+
+    def ms(v: list[float]) -> str:
+        return f"{statistics.median(v):.2f} ms ({min(v):.2f}-{max(v):.2f})"
+
+    return [report.Row(f"logger CPU per dressing camera frame with the .rrd: JPEG + PNG-16 + scene vs the logger of {BEFORE_VIEW}",
+                       ms(full), ms(base), f"{statistics.median(against):.2f}x ({min(against):.2f}-{max(against):.2f})",
+                       "<= 1.0x", max(against) <= 1.0),
+            report.Row("logger CPU per dressing camera frame with the .rrd: with the scene vs without it",
+                       ms(full), ms(noscene), f"{statistics.median(scene):.2f}x ({min(scene):.2f}-{max(scene):.2f})",
+                       "<= 1.2x", max(scene) <= 1.2)]
 
 
 def main() -> None:
@@ -372,7 +403,8 @@ def main() -> None:
     router = open_session(TransportConfig(mode="router", listen=(endpoint,)))
     try:
         if args.view_only:
-            view_table(endpoint, router, n_frames=20 if args.quick else args.view_frames, rounds=2 if args.quick else args.view_rounds)
+            report.emit("transport", view_table(endpoint, router, n_frames=20 if args.quick else args.view_frames,
+                                                rounds=2 if args.quick else args.view_rounds))
             return
         n_small, n_big, n_q = (5000, 100, 300) if args.quick else (50_000, 1000, 2000)
         rows = []
@@ -382,9 +414,10 @@ def main() -> None:
         mb = 1.048576
         rows.append(("pub/sub 1 MiB", f"{r['bytes'] * mb:,.0f} MB/s", f"{r['raw'] * mb:,.0f} MB/s", f"{r['service'] * mb:,.0f} MB/s", r["ratios"], ">= 0.8"))
         q = query_latency(n_q, endpoint)
-        rows.append(("query RTT median, inline handler", "", f"{q['raw'] * 1e6:,.0f} us", f"{q['inline'] * 1e6:,.0f} us", [q["inline"] / q["raw"]], "<= 1.5"))
-        rows.append(("query RTT median, worker pool", "", f"{q['raw'] * 1e6:,.0f} us", f"{q['pool'] * 1e6:,.0f} us", [q["pool"] / q["raw"]], "<= 1.5"))
-        print(f"\nThroughput: best of {args.rounds} rounds (rotating order); ratio: median of the per-round ratios (their range)")
+        rows.append(("query RTT median, inline handler", "", f"{q['raw'] * 1e6:,.0f} us", f"{q['inline'] * 1e6:,.0f} us", q["inline_ratios"], "<= 1.5"))
+        rows.append(("query RTT median, worker pool", "", f"{q['raw'] * 1e6:,.0f} us", f"{q['pool'] * 1e6:,.0f} us", q["pool_ratios"], "<= 1.5"))
+        print(f"\nThroughput: median of {args.rounds} rounds (rotating order); query round trips: {n_q} of each kind, taking turns"
+              " query by query in rotating order, in 10 rounds; ratio: median of the per-round ratios (their range)")
         print("\n| measurement | raw zenoh, bytes only | raw zenoh + protobuf (baseline) | Service base | ratio to baseline | goal |")
         print("|---|---|---|---|---|---|")
         for name, a, b, c, ratios, goal in rows:
@@ -397,7 +430,7 @@ def main() -> None:
             label = "MCAP + .rrd" if rrd else "MCAP only"
             print(f"| {label} | {r['wall_s']:.1f} | {r['frames']} | {r['small']} | {r['recorded']} / {r['expected']} | "
                   f"{r['expected'] - r['recorded']} | {r['cpu_ms_per_frame']:.2f} ms | {100 * r['cpu_share']:.0f}% | {r['mb']:.0f} |")
-        view_table(endpoint, router, n_frames=20 if args.quick else args.view_frames, rounds=2 if args.quick else args.view_rounds)
+        view_rows = view_table(endpoint, router, n_frames=20 if args.quick else args.view_frames, rounds=2 if args.quick else args.view_rounds)
         figures = {"pub/sub 64 B": "64 B pub/sub, Service base vs raw zenoh + protobuf, msgs/s",
                    "pub/sub 1 MiB": "1 MiB pub/sub, Service base vs raw zenoh + protobuf, MB/s",
                    "query RTT median, inline handler": "query round trip (median), Service inline handler vs a raw queryable, us",
@@ -408,7 +441,7 @@ def main() -> None:
             met = min(ratios) >= bound if goal.startswith(">=") else max(ratios) <= bound
             span = f" ({min(ratios):.2f}-{max(ratios):.2f})" if len(ratios) > 1 else ""
             report_rows.append(report.Row(figures[name], service, baseline, f"{statistics.median(ratios):.2f}x{span}", goal, met))
-        report.emit("transport", report_rows)
+        report.emit("transport", report_rows + view_rows)
     finally:
         router.close()
 

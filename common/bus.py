@@ -10,6 +10,7 @@ queryable knows when its caller gives up (``QueryContext.deadline``).
 
 from __future__ import annotations
 
+import logging
 import threading
 from dataclasses import dataclass
 from typing import Callable, Mapping, Protocol
@@ -17,6 +18,8 @@ from typing import Callable, Mapping, Protocol
 import zenoh
 
 from common.transport import flush, timestamp_ns
+
+_log = logging.getLogger("valet.bus")
 
 TIMEOUT_PARAMETER = "timeout_ms"
 """selector parameter of every query: how long its caller waits, milliseconds"""
@@ -121,6 +124,21 @@ def with_timeout(selector: str, timeout_s: float) -> str:
     return f"{selector}{sep}{TIMEOUT_PARAMETER}={max(1, int(timeout_s * 1000))}"
 
 
+_ENCODINGS: dict[str, zenoh.Encoding] = {}
+_MAX_ENCODINGS = 1024
+
+
+def _encoding(name: str) -> zenoh.Encoding:
+    """``zenoh.Encoding(name)``, made once per name (3 us a query saved on each side; the names are the
+    schemas' own, a few dozen, bounded all the same)."""
+    enc = _ENCODINGS.get(name)
+    if enc is None:
+        enc = zenoh.Encoding(name)
+        if len(_ENCODINGS) < _MAX_ENCODINGS:
+            _ENCODINGS[name] = enc
+    return enc
+
+
 class _ZenohQuery:
     """Adapter of ``zenoh.Query``: payload copied out once; ``finish`` drops it (sends the final)."""
 
@@ -137,10 +155,10 @@ class _ZenohQuery:
         return dict(self._q.parameters)  # read by the few handlers that ask (a deadline), not per query
 
     def reply(self, key: str, payload: bytes, encoding: str) -> None:
-        self._q.reply(key, payload, encoding=zenoh.Encoding(encoding))
+        self._q.reply(key, payload, encoding=_encoding(encoding))
 
     def reply_err(self, payload: bytes, encoding: str) -> None:
-        self._q.reply_err(payload, encoding=zenoh.Encoding(encoding))
+        self._q.reply_err(payload, encoding=_encoding(encoding))
 
     def finish(self) -> None:
         self._q.drop()
@@ -181,14 +199,26 @@ class _ZenohSample:
         return timestamp_ns(self._s.timestamp)
 
 
-class _Subscription:
-    """A subscriber and the event its callback handler sets once it delivered its last sample.
+SUBSCRIBER_CHANNEL = 1 << 20
+"""samples a subscription's channel holds before Zenoh's receive thread waits for Python (a channel takes memory
+only for the samples in it: 8 KB a subscription empty)"""
 
-    zenoh-python runs a Python callback on a thread of its own, fed by an unbounded channel from
-    the thread that reads the link: the network thread never waits for Python, so a slow
-    handler cannot stall keep-alives (a receive thread blocked past the 1 s lease loses its link,
-    measured with a bounded FifoChannel), and the channel is also why a callback goes on running
-    after ``undeclare``, until the channel is empty; then the handler's ``drop`` is called.
+
+class _Subscription:
+    """A subscriber and the event its drain thread sets once it handed over its last sample.
+
+    Each subscription has a channel (Zenoh's ``FifoChannel``), filled by the thread that reads the
+    link, and one Python thread that empties it into the callback: the network thread never waits
+    for Python while the channel has room, so a slow handler cannot stall keep-alives (a receive
+    thread blocked past the 1 s lease loses its link). The drain thread takes a backlog with
+    ``try_recv``, without a wait and a GIL hand-off per sample: Zenoh's callback handler, which this
+    replaced, takes the GIL for each sample from its own thread. With it the Service base's 64 B
+    pub/sub went from below to above raw zenoh-python with a callback (README, "Transport";
+    ``benchmarks/transport.py``).
+    After ``undeclare`` the channel still gives what it holds, then says it is closed: every sample
+    received is handled, then ``drained`` is set. The thread reads the channel itself
+    (``Subscriber.handler``): a thread blocked in ``Subscriber.recv`` keeps the subscriber borrowed,
+    and ``undeclare`` from another thread then fails.
     """
 
     __slots__ = ("sub", "drained")
@@ -224,7 +254,10 @@ class ZenohBus:
 
     def subscribe(self, key_expr: str, callback: Callable[[RawSample], None]) -> object:
         drained = threading.Event()
-        sub = self.session.declare_subscriber(key_expr, zenoh.handlers.Callback(lambda s: callback(_ZenohSample(s)), drained.set))
+        sub = self.session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(SUBSCRIBER_CHANNEL))
+        # the thread holds the subscriber: a channel subscriber whose object is dropped is undeclared, and a
+        # caller may drop the handle and still expect its samples, as with Zenoh's callback subscribers
+        threading.Thread(target=_drain, args=(sub, callback, drained), name=f"sub {key_expr}", daemon=True).start()
         return _Subscription(sub, drained)
 
     def queryable(self, key_expr: str, callback: Callable[[RawQuery], None]) -> object:
@@ -243,7 +276,7 @@ class ZenohBus:
         replies = self.session.get(
             with_timeout(selector, timeout_s),
             payload=payload,
-            encoding=None if encoding is None else zenoh.Encoding(encoding),
+            encoding=None if encoding is None else _encoding(encoding),
             timeout=timeout_s,
         )
         return [_raw_reply(r) for r in replies]
@@ -254,7 +287,7 @@ class ZenohBus:
             with_timeout(selector, timeout_s),
             zenoh.handlers.Callback(lambda r: on_reply(_raw_reply(r)), on_done),
             payload=payload,
-            encoding=None if encoding is None else zenoh.Encoding(encoding),
+            encoding=None if encoding is None else _encoding(encoding),
             timeout=timeout_s,
             cancellation_token=token,
         )
@@ -281,6 +314,24 @@ class ZenohBus:
     def close(self) -> None:
         if self.owns_session:
             self.session.close()
+
+
+def _drain(sub: zenoh.Subscriber, callback: Callable[[RawSample], None], drained: threading.Event) -> None:
+    """Hand every sample of a subscription's channel to ``callback``, in order, until it is undeclared and empty."""
+    recv, try_recv = sub.handler.recv, sub.handler.try_recv
+    try:
+        while True:
+            sample = recv()  # the GIL released while it waits
+            while sample is not None:
+                try:
+                    callback(_ZenohSample(sample))
+                except Exception:  # a callback's bug must not end the subscription
+                    _log.exception("subscriber callback failed")
+                sample = try_recv()
+    except zenoh.ZError:  # undeclared, and every sample handed over
+        pass
+    finally:
+        drained.set()
 
 
 def _raw_reply(r: zenoh.Reply) -> RawReply:

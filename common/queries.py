@@ -8,9 +8,12 @@ has given up (``timeout``), instead of running on unanswered past the launcher's
 
 from __future__ import annotations
 
+import logging
 import math
+import queue
+import threading
 import time
-from typing import TYPE_CHECKING, TypeVar
+from typing import TYPE_CHECKING, Callable, TypeVar
 
 from google.protobuf.message import Message
 
@@ -23,6 +26,11 @@ if TYPE_CHECKING:
     from common.service import Service
 
 M = TypeVar("M", bound=Message)
+
+_log = logging.getLogger("valet.queries")
+
+_SHORTEST_TIMEOUT_S = 0.001
+"""the least timeout a query of this bus carries (:func:`common.bus.with_timeout` rounds up to 1 ms)"""
 
 
 class QueryContext:
@@ -71,7 +79,10 @@ class QueryContext:
         """Raise the error reply a cancelled query gets (``shutdown`` or ``timeout``); return otherwise."""
         if self.service.stopping:
             raise ServiceError("shutdown", f"{self.service.name}/{self.service.instance} is shutting down")
-        if time.monotonic() >= self.deadline:
+        now = time.monotonic()
+        if self._deadline is None and now - self.received_s < _SHORTEST_TIMEOUT_S:
+            return  # no caller of this bus gives up sooner: the selector's parameters need not be parsed yet
+        if now >= self.deadline:
             raise ServiceError("timeout", f"the caller's deadline on {self.key} has passed")
 
 
@@ -96,3 +107,61 @@ def call(bus: Bus, selector: str, req: Message, reply_type: type[M], *, timeout_
     if errs:
         raise error_of(errs[0])
     raise ServiceError("timeout", f"no reply from {selector} within {timeout_s} s")
+
+
+class HandlerThreads:
+    """``workers`` threads that run the query handlers submitted to them, in order of arrival.
+
+    Written here instead of ``concurrent.futures.ThreadPoolExecutor`` because the hand-off is the
+    worker pool's largest cost over an inline handler: threads started once, reading a
+    ``queue.SimpleQueue``, skip the executor's future, idle semaphore and thread-count check per
+    submit (with it the pool's round trip came under the 1.5x goal; README, "Transport";
+    ``benchmarks/transport.py``). Handlers catch their own errors (a query is answered whatever
+    happens); one that raises anyway is logged and its thread goes on.
+    """
+
+    _STOP = object()
+
+    def __init__(self, workers: int, name: str):
+        self._workers = workers
+        self._name = name
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._threads: list[threading.Thread] = []
+        self._lock = threading.Lock()
+        self._closed = False
+
+    def submit(self, fn: Callable[..., None], *args: object) -> None:
+        """Queue ``fn(*args)``; ``RuntimeError`` once :meth:`shutdown` was called (the work would never run)."""
+        with self._lock:  # a put after the stop markers would never be taken
+            if self._closed:
+                raise RuntimeError(f"{self._name}: shut down")
+            if not self._threads:  # started on first use: a service built and never queried holds no threads
+                for i in range(self._workers):
+                    t = threading.Thread(target=self._run, name=f"{self._name}_{i}", daemon=True)
+                    t.start()
+                    self._threads.append(t)
+            self._queue.put((fn, args))
+
+    def _run(self) -> None:
+        get = self._queue.get
+        while True:
+            item = get()
+            if item is self._STOP:
+                return
+            fn, args = item
+            try:
+                fn(*args)
+            except Exception:
+                _log.exception("query handler raised past its own error handling")
+
+    def shutdown(self, timeout_s: float | None = None) -> None:
+        """Refuse new work, run what is queued, and return when every thread has ended (or ``timeout_s`` passed)."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            for _ in self._threads:
+                self._queue.put(self._STOP)
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        for t in self._threads:
+            t.join(None if deadline is None else max(0.0, deadline - time.monotonic()))

@@ -27,7 +27,6 @@ import socket
 import threading
 import time
 from collections import Counter
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Callable, ClassVar, Generic, Literal, TypeVar
 
 from google.protobuf.message import Message
@@ -38,7 +37,7 @@ from common.client import WorkerPool
 from common.errors import ServiceError, UndeclaredKeyError, ValidationError
 from common.inputs import DEFAULT_QUEUE_BYTES, BoundedQueue, Input, InputMode, input_name
 from common.messages import core_pb2
-from common.queries import QueryContext, call
+from common.queries import HandlerThreads, QueryContext, call
 from common.validation import check_finite
 
 log = logging.getLogger("valet")
@@ -126,7 +125,7 @@ class Service:
         self._inputs: list[Input] = []
         self._pools: list[WorkerPool] = []
         self._handles: list[object] = []
-        self._executors: list[ThreadPoolExecutor] = []
+        self._executors: list[HandlerThreads] = []
         self._inflight = 0
         self._inflight_zero = threading.Condition(self._lock)
         self._stop = threading.Event()
@@ -266,7 +265,7 @@ class Service:
         ``ctx.check()`` to stop in the middle.
         """
         key = self.key(name)
-        pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"{self.name}-{name}") if workers > 0 else None
+        pool = HandlerThreads(workers, f"{self.name}-{name}") if workers > 0 else None
         if pool is not None:
             self._executors.append(pool)
         pending = threading.Semaphore(max_pending)
@@ -502,7 +501,7 @@ class Service:
         with self._lock:
             self._inflight_zero.wait_for(lambda: self._inflight == 0, timeout=max(0.0, deadline - time.monotonic()))
         for executor in self._executors:
-            executor.shutdown(wait=True, cancel_futures=False)
+            executor.shutdown()
         for inp in self._inputs:  # returns once every sample already received is handed to the input
             try:
                 self.bus.undeclare(inp.handle)

@@ -92,3 +92,48 @@ def test_without_the_flush_a_closing_session_loses_its_tail():
     """The reason for the flush: with it disabled, some runs lose the end of the burst."""
     missed = _runs(flush_timeout_s=0.0, runs=6, n=50_000)
     assert any(m > 0 for m in missed), missed
+
+
+def test_a_subscription_lives_until_undeclared_and_survives_its_callbacks_errors():
+    """ZenohBus.subscribe: its samples keep coming when the caller drops the handle (as with Zenoh's callback
+    subscribers), a callback that raises does not end it, and after ``undeclare`` returns nothing more is
+    handled."""
+    import gc
+
+    endpoint = loopback(free_port())
+    key = keys.stream("burst", "burst-0", "blob")
+    with open_session(TransportConfig(mode="router", listen=(endpoint,))):
+        pub_bus = ZenohBus(open_session(TransportConfig(connect=(endpoint,))))
+        sub_bus = ZenohBus(open_session(TransportConfig(connect=(endpoint,))))
+        try:
+            kept, dropped = [], []
+
+            def on_kept(s):
+                kept.append(core_pb2.Blob.FromString(s.payload).seq)
+                if len(kept) == 3:
+                    raise RuntimeError("a callback's bug")
+
+            handle = sub_bus.subscribe(key, on_kept)
+            sub_bus.subscribe(key, lambda s: dropped.append(core_pb2.Blob.FromString(s.payload).seq))
+            gc.collect()  # the second handle is gone
+            pub = pub_bus.publisher(key, "application/protobuf;valet.Blob", block=True)
+            deadline = time.monotonic() + 10
+            while not pub.matched() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            time.sleep(0.2)
+            for i in range(10):
+                pub.put(core_pb2.Blob(seq=i).SerializeToString())
+            deadline = time.monotonic() + 10
+            while (len(kept) < 10 or len(dropped) < 10) and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert kept == list(range(10)) and dropped == list(range(10))
+            sub_bus.undeclare(handle)
+            for i in range(10, 20):
+                pub.put(core_pb2.Blob(seq=i).SerializeToString())
+            deadline = time.monotonic() + 10
+            while len(dropped) < 20 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert dropped == list(range(20)) and kept == list(range(10))
+        finally:
+            pub_bus.close()
+            sub_bus.close()

@@ -296,3 +296,48 @@ def test_a_query_that_waited_past_stop_is_refused_and_a_long_handler_sees_cancel
     assert time.monotonic() - t0 < 2.0
     codes = sorted(messages.decode(r[0].payload, r[0].encoding, core_pb2.ErrorReply).code for r in replies.values())
     assert codes == ["shutdown", "shutdown"] and seen["code"] == "shutdown"
+
+
+def test_handler_threads_run_in_order_survive_a_raising_handler_and_finish_their_queue_at_shutdown(caplog):
+    from common.queries import HandlerThreads
+
+    pool = HandlerThreads(1, "t")
+    done: list[int] = []
+    release = threading.Event()
+    pool.submit(release.wait, 10)  # holds the only thread while the rest queue up
+    for i in range(5):
+        pool.submit(done.append, i)
+    pool.submit(lambda: 1 / 0)
+    pool.submit(done.append, 5)
+    assert done == []
+    release.set()
+    with caplog.at_level(logging.ERROR, logger="valet.queries"):
+        pool.shutdown(timeout_s=10)  # returns once what was queued before it has run
+    assert done == [0, 1, 2, 3, 4, 5]
+    assert any("ZeroDivisionError" in (r.exc_text or "") for r in caplog.records)
+    with pytest.raises(RuntimeError):
+        pool.submit(done.append, 6)
+    assert not any(t.name.startswith("t_") for t in threading.enumerate())
+
+
+def test_a_query_context_parses_the_callers_timeout_only_once_the_shortest_could_have_passed():
+    from common.queries import QueryContext
+
+    class Query:
+        reads = 0
+
+        @property
+        def parameters(self):
+            Query.reads += 1
+            return {"timeout_ms": "5"}
+
+    class Owner:
+        stopping, name, instance = False, "svc", "svc-0"
+
+    q = Query()
+    QueryContext("k", Owner(), q, received_s=time.monotonic() + 3600).check()  # it has waited less than 1 ms
+    assert Query.reads == 0
+    QueryContext("k", Owner(), q, received_s=time.monotonic() - 0.002).check()  # its 5 ms have not passed
+    with pytest.raises(ServiceError) as info:
+        QueryContext("k", Owner(), q, received_s=time.monotonic() - 0.01).check()
+    assert info.value.code == "timeout" and Query.reads == 2
