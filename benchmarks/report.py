@@ -53,8 +53,10 @@ def emit(bench: str, rows: list[Row]) -> None:
     path = os.environ.get(ROWS_ENV)
     if not path:
         return
+    lines = [json.dumps({"bench": bench, **asdict(row), "met": None if row.met is None else bool(row.met)}) + "\n"
+             for row in rows]  # a verdict may come as numpy's bool, which json does not take
     with open(path, "a", encoding="utf-8") as f:
-        f.writelines(json.dumps({"bench": bench, **asdict(row)}) + "\n" for row in rows)
+        f.writelines(lines)
 
 
 def read(path: Path) -> list[tuple[str, Row]]:

@@ -340,7 +340,7 @@ def cartpole(seeds, total_steps: int) -> None:
     print(summary)
     report.emit("rl", [report.Row(f"CartPole-v1 greedy return (mean of 10 episodes) after {total_steps:,} steps", summary, "", "",
                                   f">= {CARTPOLE_GOAL} each seed at 100k steps",
-                                  solved == len(results) if total_steps >= 100_000 else None)])
+                                  bool(solved == len(results)) if total_steps >= 100_000 else None)])
 
 
 def main() -> None:

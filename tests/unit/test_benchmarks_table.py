@@ -128,3 +128,14 @@ def test_emit_writes_nothing_without_the_variable_and_appends_json_lines_with_it
     report.emit("latent", rows[1:])
     assert report.read(path) == [("transport", rows[0]), ("latent", rows[1])]
     assert rows[0].ratio == "1.2x"
+
+
+def test_a_verdict_of_numpy_bool_is_written_as_a_bool(tmp_path: Path, monkeypatch):
+    """Scripts compute verdicts from numpy arrays (``np.sum(x >= goal) == n``): the row must still be written."""
+    import numpy as np
+
+    path = tmp_path / "rows.jsonl"
+    monkeypatch.setenv(report.ROWS_ENV, str(path))
+    report.emit("rl", [report.Row("CartPole-v1 greedy return", "500", "", "", ">= 475", np.int64(5) == 5),
+                       report.Row("steps/s", "1,660", "1,694", "0.98x", ">= 2000", np.bool_(False))])
+    assert [row.met for _, row in report.read(path)] == [True, False]
