@@ -129,8 +129,8 @@ _MAX_ENCODINGS = 1024
 
 
 def _encoding(name: str) -> zenoh.Encoding:
-    """``zenoh.Encoding(name)``, made once per name (3 us a query saved on each side; the names are the
-    schemas' own, a few dozen, bounded all the same)."""
+    """``zenoh.Encoding(name)``, made once per name (making one took about 3 us on Zenoh's thread in a one-off
+    trial, on each side of a query; the names are the schemas' own, a few dozen, bounded all the same)."""
     enc = _ENCODINGS.get(name)
     if enc is None:
         enc = zenoh.Encoding(name)
@@ -213,8 +213,8 @@ class _Subscription:
     thread blocked past the 1 s lease loses its link). The drain thread takes a backlog with
     ``try_recv``, without a wait and a GIL hand-off per sample: Zenoh's callback handler, which this
     replaced, takes the GIL for each sample from its own thread. With it the Service base's 64 B
-    pub/sub went from below to above raw zenoh-python with a callback (README, "Transport";
-    ``benchmarks/transport.py``).
+    pub/sub went from 0.63-0.73x to about 1.0-1.1x raw zenoh-python with a callback, in medians of
+    rounds (README, "Transport"; ``benchmarks/transport.py``).
     After ``undeclare`` the channel still gives what it holds, then says it is closed: every sample
     received is handled, then ``drained`` is set. The thread reads the channel itself
     (``Subscriber.handler``): a thread blocked in ``Subscriber.recv`` keeps the subscriber borrowed,
