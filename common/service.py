@@ -125,7 +125,7 @@ class Service:
         self._inputs: list[Input] = []
         self._pools: list[WorkerPool] = []
         self._handles: list[object] = []
-        self._executors: list[HandlerThreads] = []
+        self._handler_threads: list[HandlerThreads] = []
         self._inflight = 0
         self._inflight_zero = threading.Condition(self._lock)
         self._stop = threading.Event()
@@ -267,7 +267,7 @@ class Service:
         key = self.key(name)
         pool = HandlerThreads(workers, f"{self.name}-{name}") if workers > 0 else None
         if pool is not None:
-            self._executors.append(pool)
+            self._handler_threads.append(pool)
         pending = threading.Semaphore(max_pending)
 
         def run(q: RawQuery, req: Message, received_s: float) -> None:
@@ -500,8 +500,8 @@ class Service:
                 self.log.debug("pool close failed: %s", exc)
         with self._lock:
             self._inflight_zero.wait_for(lambda: self._inflight == 0, timeout=max(0.0, deadline - time.monotonic()))
-        for executor in self._executors:
-            executor.shutdown()
+        for threads in self._handler_threads:
+            threads.shutdown()
         for inp in self._inputs:  # returns once every sample already received is handed to the input
             try:
                 self.bus.undeclare(inp.handle)

@@ -178,6 +178,12 @@ class Launcher:
         """The router process this launcher runs (none with ``--connect``)."""
         return self.children[0] if self.children and self.children[0].service == router.SERVICE else None
 
+    def _raise_if_router_exited(self) -> None:
+        """:class:`RouterFailed` if this launcher's router process has exited (while the system starts)."""
+        r = self.router
+        if r is not None and r.proc is not None and r.proc.poll() is not None:
+            raise RouterFailed(f"the router exited with {r.proc.returncode} while starting")
+
     def _join(self, deadline: float) -> None:
         """Open this launcher's session and subscribe. A client (``[security]``) cannot open before the router
         listens: it tries again until the router process is up, exits (:class:`RouterFailed`) or ``deadline``."""
@@ -186,10 +192,8 @@ class Launcher:
                 self.session = open_session(self._session_transport)
                 break
             except Exception as exc:  # zenoh: "Unable to connect to any of [...]"
-                r = self.router
-                if r is not None and r.proc is not None and r.proc.poll() is not None:
-                    raise RouterFailed(f"the router exited with {r.proc.returncode} while starting") from None
-                if r is None or time.monotonic() >= deadline or self.stop_event.is_set():
+                self._raise_if_router_exited()
+                if self.router is None or time.monotonic() >= deadline or self.stop_event.is_set():
                     raise RouterFailed(f"cannot join the router at {', '.join(self.router_endpoints)}: "
                                        f"{str(exc).splitlines()[0]}") from None
                 time.sleep(0.1)
@@ -256,8 +260,7 @@ class Launcher:
         self._join(deadline)
         if r is not None:
             while not self.is_alive(r):
-                if r.proc.poll() is not None:  # type: ignore[union-attr]
-                    raise RouterFailed(f"the router exited with {r.proc.returncode} while starting")  # type: ignore[union-attr]
+                self._raise_if_router_exited()
                 if time.monotonic() >= deadline or self.stop_event.is_set():
                     raise RouterFailed(f"the router did not come up within {self.system.ready_timeout_s:.0f} s")
                 time.sleep(0.02)
