@@ -80,10 +80,15 @@ class Sink(Service):
             self.done.set()
 
 
-def throughput(size: int, n: int, endpoint: str, rounds: int = 2) -> dict[str, float]:
-    """Messages/s for ``n`` messages of ``size`` payload bytes, by mode: the median of ``rounds``
-    rounds whose order rotates, and ``ratios``, the service/raw ratio formed within each round
-    (the machine's speed drifts between rounds by more than the difference measured).
+def throughput(size: int, n: int, endpoint: str, rounds: int = 2, bursts: int = 10) -> dict[str, object]:
+    """Messages/s of ``size`` payload bytes, by mode, in ``rounds`` rounds of ``n`` messages a mode; the
+    median over rounds, and ``ratios``, the service/raw ratio of each round.
+
+    Each round opens a fresh pair of sessions with all three modes declared, on keys of their own; the
+    modes then take turns burst by burst (``bursts`` of ``n // bursts`` messages each, in rotating
+    order), and a mode's rate is its messages over its summed burst times. Turns of tens of ms: the
+    rate of one burst moves 2x from one to the next on these shared cores (85-323 k msg/s for raw
+    zenoh in one trial), so modes run far apart in time measure the machine more than the code.
 
     ``bytes``: raw zenoh putting one pre-serialized payload, the callback only counting (Zenoh's
     ceiling). ``raw``: raw zenoh doing what a service must do, serialize each message and parse
@@ -91,56 +96,72 @@ def throughput(size: int, n: int, endpoint: str, rounds: int = 2) -> dict[str, f
     finite-value validation and counters). The goal is stated against ``raw``.
     """
     data = os.urandom(size)
-    results = []
+    payload = core_pb2.Blob(seq=1, data=data).SerializeToString()
+    msg = core_pb2.Blob(seq=1, data=data)
+    m = max(1, n // bursts)
     modes = ["bytes", "raw", "service"]
-    for mode in [m for r in range(rounds) for m in modes[r % 3:] + modes[: r % 3]]:
+    rates: dict[str, list[float]] = {mode: [] for mode in modes}
+    encoding = zenoh.Encoding(messages.encoding_of(core_pb2.Blob))
+    for r in range(rounds):
         with open_session(TransportConfig(connect=(endpoint,))) as a, open_session(TransportConfig(connect=(endpoint,))) as b:
-            key = keys.stream("bench", "src-0", "blob")
-            payload = core_pb2.Blob(seq=1, data=data).SerializeToString()
-            if mode in ("bytes", "raw"):
-                count = [0]
-                done = threading.Event()
+            runners, closers = {}, []
+            for mode in ("bytes", "raw"):
+                key = keys.stream("bench", f"{mode}-0", "blob")
+                state = {"count": 0, "target": 0, "done": threading.Event()}
                 parse = mode == "raw"
 
-                def on(s, count=count, done=done, parse=parse):
+                def on(s, state=state, parse=parse):
                     if parse:
                         core_pb2.Blob.FromString(s.payload.to_bytes())
-                    count[0] += 1
-                    if count[0] >= n:
-                        done.set()
+                    state["count"] += 1
+                    if state["count"] >= state["target"]:
+                        state["done"].set()
 
                 sub = b.declare_subscriber(key, on)
-                pub = a.declare_publisher(key, encoding=zenoh.Encoding(messages.encoding_of(core_pb2.Blob)),
-                                          congestion_control=zenoh.CongestionControl.BLOCK)
+                pub = a.declare_publisher(key, encoding=encoding, congestion_control=zenoh.CongestionControl.BLOCK)
                 _wait_matching(pub)
-                msg = core_pb2.Blob(seq=1, data=data)
+
+                def burst(state=state, pub=pub, parse=parse) -> float:
+                    state["done"].clear()
+                    state["target"] = state["count"] + m
+                    t0 = time.perf_counter()
+                    for _ in range(m):
+                        pub.put(msg.SerializeToString() if parse else payload)
+                    assert state["done"].wait(120), f"got {state['count']} of {state['target']}"
+                    return time.perf_counter() - t0
+
+                runners[mode] = burst
+                closers += [sub.undeclare, pub.undeclare]
+            src, sink = Source(_bus(a)), Sink(_bus(b), keys.stream("bench", "src-0", "blob"))
+            src.start()
+            sink.start()
+            _wait_matching(src.out._pub._pub)
+
+            def service_burst(src=src, sink=sink) -> float:
+                sink.done.clear()
+                sink.target = sink.count + m
                 t0 = time.perf_counter()
-                for _ in range(n):
-                    pub.put(msg.SerializeToString() if parse else payload)
-                done.wait(120)
-                dt = time.perf_counter() - t0
-                assert count[0] >= n, f"raw: got {count[0]} of {n}"
-                sub.undeclare()
-                pub.undeclare()
-            else:
-                src, sink = Source(_bus(a)), Sink(_bus(b), key)
-                sink.target = n
-                src.start()
-                sink.start()
-                _wait_matching(src.out._pub._pub)
-                msg = core_pb2.Blob(seq=1, data=data)
-                t0 = time.perf_counter()
-                for _ in range(n):
+                for _ in range(m):
                     src.out.publish(msg)
-                sink.done.wait(120)
-                dt = time.perf_counter() - t0
-                assert sink.count >= n, f"service: got {sink.count} of {n}"
-                src.stop()
-                sink.stop()
-            results.append((mode, n / dt))
-    by_mode = {mode: [r for m, r in results if m == mode] for mode in modes}
-    out: dict = {mode: statistics.median(by_mode[mode]) for mode in modes}
-    out["ratios"] = [sv / raw for raw, sv in zip(by_mode["raw"], by_mode["service"])]
+                assert sink.done.wait(120), f"service: got {sink.count} of {sink.target}"
+                return time.perf_counter() - t0
+
+            runners["service"] = service_burst
+            for fn in runners.values():  # warm-up
+                fn()
+            spent = dict.fromkeys(modes, 0.0)
+            for i in range(bursts):
+                k = (r + i) % 3
+                for mode in modes[k:] + modes[:k]:
+                    spent[mode] += runners[mode]()
+            for mode in modes:
+                rates[mode].append(m * bursts / spent[mode])
+            src.stop()
+            sink.stop()
+            for close in closers:
+                close()
+    out: dict[str, object] = {mode: statistics.median(rates[mode]) for mode in modes}
+    out["ratios"] = [sv / raw for raw, sv in zip(rates["raw"], rates["service"])]
     return out
 
 

@@ -180,15 +180,15 @@ class _ZenohPublisher:
 
 class _ZenohSample:
     """A :class:`RawSample` over a ``zenoh.Sample``: payload and encoding copied out at once, key and
-    timestamp converted only when read (most subscribers never read them for a valid sample;
-    measured 0.5 us a sample, benchmarks/transport.py)."""
+    timestamp converted only when read (most subscribers never read them for a valid sample). Made by
+    :func:`_drain`."""
 
     __slots__ = ("_s", "payload", "encoding")
 
-    def __init__(self, s: zenoh.Sample):
+    def __init__(self, s: zenoh.Sample, payload: bytes, encoding: str):
         self._s = s
-        self.payload = s.payload.to_bytes()
-        self.encoding = str(s.encoding)
+        self.payload = payload
+        self.encoding = encoding
 
     @property
     def key(self) -> str:
@@ -317,14 +317,23 @@ class ZenohBus:
 
 
 def _drain(sub: zenoh.Subscriber, callback: Callable[[RawSample], None], drained: threading.Event) -> None:
-    """Hand every sample of a subscription's channel to ``callback``, in order, until it is undeclared and empty."""
+    """Hand every sample of a subscription's channel to ``callback``, in order, until it is undeclared and empty.
+
+    The encoding is named by the last one seen: a subscription's samples nearly always share one, and
+    comparing two ``zenoh.Encoding`` costs about a third of ``str`` of one (``benchmarks/sample_path.py``).
+    The conversion is written out in the loop rather than called, a Python call less a sample."""
     recv, try_recv = sub.handler.recv, sub.handler.try_recv
+    last_encoding: zenoh.Encoding | None = None
+    name = ""
     try:
         while True:
             sample = recv()  # the GIL released while it waits
             while sample is not None:
+                encoding = sample.encoding
+                if encoding != last_encoding:
+                    last_encoding, name = encoding, str(encoding)
                 try:
-                    callback(_ZenohSample(sample))
+                    callback(_ZenohSample(sample, sample.payload.to_bytes(), name))
                 except Exception:  # a callback's bug must not end the subscription
                     _log.exception("subscriber callback failed")
                 sample = try_recv()

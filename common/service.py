@@ -38,7 +38,7 @@ from common.errors import ServiceError, UndeclaredKeyError, ValidationError
 from common.inputs import DEFAULT_QUEUE_BYTES, BoundedQueue, Input, InputMode, input_name
 from common.messages import core_pb2
 from common.queries import HandlerThreads, QueryContext, call
-from common.validation import check_finite
+from common.validation import can_hold_floats, check_finite
 
 log = logging.getLogger("valet")
 
@@ -48,6 +48,12 @@ DEFAULT_MAX_PAYLOAD = 32 * 1024 * 1024
 """bytes; larger inputs and queries are rejected before decoding (cause ``size``)."""
 MAX_LOGGED_CAUSES = 1000
 """(cause, key) pairs whose first rejection :meth:`Service.record_error` logs; later new ones are only counted"""
+
+
+def _no_schema(encoding: str) -> None:
+    """The schema lookup of an input that takes one type or raw bytes: anything but its own encoding goes
+    the slow way (:meth:`Service._decode`)."""
+    return None
 
 
 class Output(Generic[M]):
@@ -191,28 +197,39 @@ class Service:
         deliver = inp.deliver
         by_encoding = messages.BY_ENCODING
         max_bytes_in = self.max_payload_bytes
+        if validate is check_finite and msg_type is not None and not can_hold_floats(msg_type):
+            validate = None  # no float anywhere in the schema: nothing to check, a call less a sample
+
+        received = self._received_counter
+        record_error = self.record_error
+        # Fast path for the common case (the expected schema, small enough): the checks of _decode written
+        # out, one string comparison for an input of one type (benchmarks/sample_path.py); any other sample
+        # goes through _decode, which raises with the cause.
+        expected = None if raw or msg_type is None else messages.encoding_of(msg_type)
+        lookup = by_encoding.get if expected is None and not raw else _no_schema
 
         def on_sample(sample: RawSample) -> None:
             try:
-                # Fast path for the common case (a known schema of the expected type, small
-                # enough): the same checks as _decode, inlined, measured 1 us faster a sample.
                 payload = sample.payload
-                cls = None if raw else by_encoding.get(sample.encoding)
-                if cls is not None and (msg_type is None or cls is msg_type) and len(payload) <= max_bytes_in:
+                encoding = sample.encoding
+                cls = msg_type if encoding == expected else lookup(encoding)
+                msg = None
+                if cls is not None and len(payload) <= max_bytes_in:
                     try:
                         msg = cls.FromString(payload)
                     except Exception:
-                        msg = self._decode(sample.key, payload, sample.encoding, msg_type, validate, raw)  # raises with the cause
+                        pass
+                if msg is None:
+                    msg = self._decode(sample.key, payload, encoding, msg_type, validate, raw)
+                else:
                     if validate is not None:
                         validate(msg)
-                    self._received = next(self._received_counter)
-                else:
-                    msg = self._decode(sample.key, payload, sample.encoding, msg_type, validate, raw)
+                    self._received = next(received)
                 deliver(msg, sample)
             except ServiceError as exc:
-                self.record_error(exc.code, sample.key, str(exc))
+                record_error(exc.code, sample.key, str(exc))
             except Exception as exc:  # a handler bug must not kill the subscriber thread
-                self.record_error("handler", sample.key, f"{type(exc).__name__}: {exc}")
+                record_error("handler", sample.key, f"{type(exc).__name__}: {exc}")
                 self.log.debug("input handler failed", exc_info=True)
 
         inp.handle = self.bus.subscribe(key_expr, on_sample)

@@ -39,12 +39,17 @@ def _has_floats(desc, seen: frozenset = frozenset()) -> bool:
     return result
 
 
+def can_hold_floats(cls: type[Message]) -> bool:
+    """Whether :func:`check_finite` has anything to check in a message of type ``cls`` (cached)."""
+    has = _HAS_FLOATS_BY_CLASS.get(cls)
+    if has is None:
+        has = _HAS_FLOATS_BY_CLASS[cls] = _has_floats(cls.DESCRIPTOR)
+    return has
+
+
 def check_finite(msg: Message, *, path: str = "") -> None:
     """Raise :class:`ValidationError` if any float/double field of ``msg`` (recursively) is NaN or inf."""
-    has = _HAS_FLOATS_BY_CLASS.get(type(msg))
-    if has is None:
-        has = _HAS_FLOATS_BY_CLASS[type(msg)] = _has_floats(msg.DESCRIPTOR)
-    if not has:
+    if not can_hold_floats(type(msg)):
         return
     for fd, value in msg.ListFields():
         name = f"{path}{fd.name}"

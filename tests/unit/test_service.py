@@ -168,6 +168,41 @@ def test_check_finite_walks_nested_and_repeated_fields():
         check_finite(sim_pb2.RolloutRequest(params={"b": math.nan}))
 
 
+def test_inputs_of_any_type_one_type_and_raw_bytes_each_take_their_own_and_count_the_rest():
+    """The three schema checks of an input (any registered type, one type, raw bytes) on one bus."""
+
+    class Three(Service):
+        name = "three"
+
+        def __init__(self, bus):
+            super().__init__(bus, instance="three-0", status_period_s=3600)
+            self.got = {"any": [], "blob": [], "raw": []}
+            self.input("valet/src/*/any", lambda m, s: self.got["any"].append(m), name="any")
+            self.input("valet/src/*/blob", lambda m, s: self.got["blob"].append(m), core_pb2.Blob, name="blob")
+            self.input("valet/src/*/raw", lambda m, s: self.got["raw"].append((m, s.payload)), raw=True, name="raw")
+
+    bus = FakeBus()
+    svc = Three(bus)
+    svc.start()
+    try:
+        put(bus, "valet/src/a/any", core_pb2.Scalars(values={"x": 1.0}))
+        put(bus, "valet/src/a/any", core_pb2.Blob(seq=2))
+        put(bus, "valet/src/a/any", core_pb2.Scalars(values={"x": math.inf}))  # validation
+        bus.put("valet/src/a/any", b"abc", "application/protobuf;no.Such")  # schema
+        put(bus, "valet/src/a/blob", core_pb2.Blob(seq=3))
+        put(bus, "valet/src/a/blob", core_pb2.Scalars())  # type
+        bus.put("valet/src/a/blob", b"\xff\xfe", messages.encoding_of(core_pb2.Blob))  # decode
+        put(bus, "valet/src/a/raw", core_pb2.Blob(seq=4))
+        bus.put("valet/src/a/raw", b"abc", "text/plain")  # encoding
+        assert [type(m).__name__ for m in svc.got["any"]] == ["Scalars", "Blob"]
+        assert [m.seq for m in svc.got["blob"]] == [3]
+        assert svc.got["raw"] == [(None, core_pb2.Blob(seq=4).SerializeToString())]
+        assert svc.errors == {"validation": 1, "schema": 1, "type": 1, "decode": 1, "encoding": 1}
+        assert svc.status().received == 4
+    finally:
+        svc.stop()
+
+
 def test_status_counts_and_rates(svc):
     for i in range(5):
         put(svc.bus, SRC, core_pb2.Scalars(stamp_ns=i))
