@@ -137,3 +137,36 @@ def test_a_subscription_lives_until_undeclared_and_survives_its_callbacks_errors
         finally:
             pub_bus.close()
             sub_bus.close()
+
+
+def test_a_subscription_names_each_samples_encoding_when_they_change_from_sample_to_sample():
+    """ZenohBus names a sample's encoding by the last one seen while it does not change: interleaved
+    encodings on one subscription must each arrive under their own name."""
+    endpoint = loopback(free_port())
+    encodings = ["application/protobuf;valet.Blob", "application/protobuf;valet.Scalars", "text/plain",
+                 "application/protobuf;valet.Blob", "application/octet-stream"]
+    with open_session(TransportConfig(mode="router", listen=(endpoint,))):
+        pub_bus = ZenohBus(open_session(TransportConfig(connect=(endpoint,))))
+        sub_bus = ZenohBus(open_session(TransportConfig(connect=(endpoint,))))
+        try:
+            got: list[tuple[str, str, bytes]] = []
+            sub_bus.subscribe("valet/enc/**", lambda s: got.append((s.key, s.encoding, s.payload)))
+            pubs = [pub_bus.publisher(f"valet/enc/p{i}", enc, block=True) for i, enc in enumerate(encodings)]
+            deadline = time.monotonic() + 10
+            while not all(p.matched() for p in pubs) and time.monotonic() < deadline:
+                time.sleep(0.01)
+            time.sleep(0.2)
+            order = [0, 0, 1, 2, 2, 3, 0, 4, 1, 3, 4, 4, 2]
+            for n, i in enumerate(order):
+                pubs[i].put(b"%d" % n)
+                time.sleep(0.002)  # one sample at a time as well as backlogs: both ways through the loop
+            for n, i in enumerate(order):
+                pubs[i].put(b"%d" % (n + len(order)))
+            deadline = time.monotonic() + 10
+            while len(got) < 2 * len(order) and time.monotonic() < deadline:
+                time.sleep(0.01)
+            expected = {(f"valet/enc/p{i}", encodings[i], b"%d" % n) for n, i in enumerate(order + order)}
+            assert len(got) == 2 * len(order) and set(got) == expected
+        finally:
+            pub_bus.close()
+            sub_bus.close()
