@@ -212,9 +212,8 @@ class _Subscription:
     for Python while the channel has room, so a slow handler cannot stall keep-alives (a receive
     thread blocked past the 1 s lease loses its link). The drain thread takes a backlog with
     ``try_recv``, without a wait and a GIL hand-off per sample: Zenoh's callback handler, which this
-    replaced, takes the GIL for each sample from its own thread. With it the Service base's 64 B
-    pub/sub went from 0.63-0.73x to about 1.0-1.1x raw zenoh-python with a callback, in medians of
-    rounds (README, "Transport"; ``benchmarks/transport.py``).
+    replaced, takes the GIL for each sample from its own thread (what that gains: README, "Transport";
+    ``benchmarks/transport.py``).
     After ``undeclare`` the channel still gives what it holds, then says it is closed: every sample
     received is handled, then ``drained`` is set. The thread reads the channel itself
     (``Subscriber.handler``): a thread blocked in ``Subscriber.recv`` keeps the subscriber borrowed,

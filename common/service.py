@@ -206,7 +206,7 @@ class Service:
         # out, one string comparison for an input of one type (benchmarks/sample_path.py); any other sample
         # goes through _decode, which raises with the cause.
         expected = None if raw or msg_type is None else messages.encoding_of(msg_type)
-        lookup = by_encoding.get if expected is None and not raw else _no_schema
+        lookup = _no_schema if raw or msg_type is not None else by_encoding.get
 
         def on_sample(sample: RawSample) -> None:
             try:
